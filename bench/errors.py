@@ -1,0 +1,30 @@
+"""The bench's exception tree.
+
+Every error a user can cause (a bad scenario file, a bad command-line value, a log that cannot
+be read, a bus that cannot be opened) is a :class:`BenchError`. The CLI turns it into one line
+on stderr and exit status 2; library code raises, it never logs and continues.
+"""
+
+from __future__ import annotations
+
+
+class BenchError(Exception):
+    """Root of the bench's errors: one line, naming the setting and the bad value."""
+
+    exit_status = 2
+
+
+class ScenarioError(BenchError):
+    """A scenario file is missing, not TOML, or has an unknown key, a wrong type or a bad value."""
+
+
+class InputError(BenchError):
+    """A command-line value, a log file or a configuration file is unusable."""
+
+
+class BusError(BenchError):
+    """A CAN interface or channel cannot be opened or used."""
+
+
+class SocketCANUnavailable(BusError):
+    """No kernel SocketCAN stack can be had here (neither native vcan nor user-mode Linux)."""
