@@ -1,0 +1,365 @@
+"""pytest plugin for hardware-in-the-loop tests over real SocketCAN (registered as ``imu_can_bench``).
+
+Installed with the package through the ``pytest11`` entry point, so a user's own test suite
+gets, without any import:
+
+- the marker ``socketcan``: the test needs a kernel SocketCAN stack. A marked test uses the
+  session below automatically, so it skips (or fails in CI) with the reason when none can be had;
+- ``socketcan_session`` (session scope): a :class:`bench.socketcan.SocketCANSession` with
+  ``vcan0`` and ``vcan1`` up, natively or inside one user-mode Linux guest booted for the whole
+  test session; ``session.run(argv, timeout_s=...)`` / ``session.spawn(argv)`` run programs
+  where those channels exist. With a real interface configured (below) it is a host session;
+- ``socketcan_channel``: the :class:`CanChannel` the bench should use: ``vcan0`` from the
+  provider, or the real interface named by ``--can-interface``/``IMU_BENCH_CAN_INTERFACE``
+  (``config`` takes python-can's own configuration: ``~/.canrc``, ``can.ini``, ``CAN_*``);
+- ``run_scenario``: runs ``imu-bench run SCENARIO -i IF -c CH --speed S --out DIR --json FILE``
+  where the channel lives and returns a :class:`ScenarioRun` with the parsed ``result.json``;
+- ``assert_ins``: decodes the INS frames of a run's recording with the wire contract and
+  asserts the final alignment state and attitude against the truth within tolerances.
+
+Outside CI a missing SocketCAN stack skips with the reason; with ``CI=true`` it fails, unless
+``IMU_BENCH_ALLOW_NO_SOCKETCAN=1`` opts out. Nothing heavy is imported until a fixture is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import pytest
+
+ENV_CI = "CI"
+ENV_ALLOW_NONE = "IMU_BENCH_ALLOW_NO_SOCKETCAN"
+ENV_PROVIDER = "IMU_BENCH_SOCKETCAN"
+ENV_INTERFACE = "IMU_BENCH_CAN_INTERFACE"
+ENV_CHANNEL = "IMU_BENCH_CAN_CHANNEL"
+ENV_BITRATE = "IMU_BENCH_CAN_BITRATE"
+
+MARKER = "socketcan"
+PROVIDER_CHANNELS = ("vcan0", "vcan1")
+_TRUE = ("1", "true", "yes", "on")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("imu-can-bench", "imu-can-bench SocketCAN tier")
+    group.addoption("--socketcan-provider", choices=("auto", "native", "uml"), default=None,
+                    help=f"where the SocketCAN channels come from (default: ${ENV_PROVIDER} or auto: "
+                         "native vcan if the kernel has it, else a user-mode Linux guest)")
+    group.addoption("--can-interface", default=None,
+                    help=f"a real python-can interface for the HIL fixtures instead of the provider's vcan0 "
+                         f"(default: ${ENV_INTERFACE}); 'config' reads python-can's configuration")
+    group.addoption("--can-channel", default=None, help=f"channel of --can-interface (default: ${ENV_CHANNEL})")
+    group.addoption("--can-bitrate", default=None, type=int,
+                    help=f"bitrate of --can-interface in bit/s (default: ${ENV_BITRATE})")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", f"{MARKER}: needs a real kernel SocketCAN stack (native vcan or user-mode Linux); "
+                   "uses the socketcan_session fixture, skips outside CI / fails in CI when none")
+
+
+@pytest.fixture(autouse=True)
+def _imu_bench_socketcan_marker(request: pytest.FixtureRequest) -> None:
+    """Tests marked ``socketcan`` get the provider session, hence its skip-or-fail policy."""
+    if request.node.get_closest_marker(MARKER) is not None:
+        request.getfixturevalue("socketcan_session")
+
+
+# ----------------------------------------------------------------------------- the channel
+@dataclasses.dataclass(frozen=True)
+class CanChannel:
+    """A python-can interface and channel for the bench's ``-i``/``-c``/``-b`` options."""
+
+    interface: str
+    channel: str
+    bitrate: int | None = None
+    from_provider: bool = True  # True: a vcan channel of the SocketCAN provider
+
+    def cli_args(self) -> list[str]:
+        args = ["-i", self.interface, "-c", self.channel]
+        if self.bitrate is not None:
+            args += ["-b", str(self.bitrate)]
+        return args
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        kw: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
+        if self.bitrate is not None:
+            kw["bitrate"] = self.bitrate
+        return kw
+
+    def __str__(self) -> str:
+        return self.channel
+
+
+def _option_or_env(config: pytest.Config, option: str, env: str) -> str | None:
+    value = config.getoption(option)
+    if value is None:
+        value = os.environ.get(env) or None
+    return None if value is None else str(value)
+
+
+def real_channel_from_config(config: pytest.Config) -> CanChannel | None:
+    """The real interface the user asked for, or None to use the provider's vcan0."""
+    interface = _option_or_env(config, "can_interface", ENV_INTERFACE)
+    if interface is None:
+        return None
+    channel = _option_or_env(config, "can_channel", ENV_CHANNEL)
+    bitrate_text = _option_or_env(config, "can_bitrate", ENV_BITRATE)
+    if interface == "config":
+        import can.util
+
+        try:
+            cfg = can.util.load_config()
+        except Exception as err:  # python-can raises CanInterfaceNotImplementedError, ValueError, ...
+            raise pytest.UsageError(f"{ENV_INTERFACE}=config: python-can configuration unusable: {err}") from err
+        interface = cfg.get("interface")
+        channel = channel or (None if cfg.get("channel") is None else str(cfg["channel"]))
+        if bitrate_text is None and cfg.get("bitrate") is not None:
+            bitrate_text = str(cfg["bitrate"])
+        if not interface:
+            raise pytest.UsageError(f"{ENV_INTERFACE}=config: python-can's configuration names no interface "
+                                    "(set CAN_INTERFACE or 'interface' in ~/.canrc / can.ini)")
+    if not channel:
+        raise pytest.UsageError(f"{ENV_INTERFACE}={interface}: a channel is needed "
+                                f"(--can-channel or {ENV_CHANNEL}), got none")
+    bitrate = None
+    if bitrate_text is not None:
+        try:
+            bitrate = int(bitrate_text)
+        except ValueError:
+            raise pytest.UsageError(f"{ENV_BITRATE} must be an integer bit rate, got {bitrate_text!r}") from None
+        if bitrate <= 0:
+            raise pytest.UsageError(f"{ENV_BITRATE} must be > 0, got {bitrate}")
+    return CanChannel(interface=interface, channel=channel, bitrate=bitrate, from_provider=False)
+
+
+def _unavailable(reason: str) -> None:
+    """Skip, or fail in CI unless the opt-out is set; never returns."""
+    in_ci = os.environ.get(ENV_CI, "").strip().lower() in _TRUE
+    allowed = os.environ.get(ENV_ALLOW_NONE, "").strip().lower() in _TRUE
+    if in_ci and not allowed:
+        pytest.fail(f"SocketCAN tier required in CI ({ENV_CI}=true) but unavailable: {reason} "
+                    f"(set {ENV_ALLOW_NONE}=1 to skip instead)", pytrace=False)
+    pytest.skip(f"no SocketCAN: {reason}")
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="session")
+def socketcan_session(pytestconfig: pytest.Config):
+    """The SocketCAN provider for the whole test session (channels ``vcan0``, ``vcan1``)."""
+    from bench import socketcan
+    from bench.errors import SocketCANUnavailable
+
+    if real_channel_from_config(pytestconfig) is not None:
+        with socketcan.HostSession() as host:
+            yield host
+        return
+    want = _option_or_env(pytestconfig, "socketcan_provider", ENV_PROVIDER) or "auto"
+    if want not in ("auto", "native", "uml"):
+        raise pytest.UsageError(f"{ENV_PROVIDER} must be auto, native or uml, got {want!r}")
+    try:
+        session = socketcan.SocketCANSession(PROVIDER_CHANNELS, kind=None if want == "auto" else want,
+                                             install=True)
+        session.start()
+    except SocketCANUnavailable as err:
+        _unavailable(str(err))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@pytest.fixture(scope="session")
+def socketcan_channel(pytestconfig: pytest.Config, socketcan_session) -> CanChannel:
+    """The channel the bench uses: the provider's ``vcan0`` or the configured real interface."""
+    real = real_channel_from_config(pytestconfig)
+    if real is not None:
+        return real
+    return CanChannel(interface="socketcan", channel=socketcan_session.channels[0])
+
+
+@dataclasses.dataclass
+class ScenarioRun:
+    """One ``imu-bench run``: exit status, output, and the parsed ``result.json`` (None if absent)."""
+
+    argv: list[str]
+    returncode: int
+    stdout: str
+    stderr: str
+    out_dir: Path
+    json_path: Path
+    result: dict | None
+
+    @property
+    def verdict(self) -> str | None:
+        return None if self.result is None else self.result.get("verdict")
+
+    def artifact(self, key: str) -> Path:
+        """Path of an artifact named in ``result.json`` (``log``, ``timeline``, ``plot``, ``manifest``)."""
+        if self.result is None:
+            raise AssertionError(f"no result.json (exit status {self.returncode}): {self.stderr.strip()}")
+        try:
+            value = self.result["artifacts"][key]
+        except (KeyError, TypeError):
+            raise AssertionError(f"result.json names no artifact {key!r}") from None
+        p = Path(value)
+        return p if p.is_absolute() else self.out_dir / p
+
+
+@pytest.fixture
+def run_scenario(socketcan_session, socketcan_channel: CanChannel, tmp_path: Path) -> Callable[..., ScenarioRun]:
+    """``run_scenario(scenario, speed=1.0, args=(), timeout_s=900.0) -> ScenarioRun``.
+
+    Runs ``imu-bench run`` (the current interpreter's ``bench.cli``) where the channel exists:
+    inside the user-mode Linux guest when the provider is one, else on this host. ``scenario``
+    is a shipped scenario name or a TOML path; ``args`` are extra ``imu-bench run`` options.
+    """
+    counter = iter(range(1, 1_000_000))
+
+    def run(scenario: str | os.PathLike, *, speed: float = 1.0, args: Sequence[str] = (),
+            timeout_s: float = 900.0, env: Mapping[str, str] | None = None) -> ScenarioRun:
+        if not speed > 0:
+            raise ValueError(f"run_scenario speed must be > 0, got {speed!r}")
+        n = next(counter)
+        out_dir = tmp_path / f"run{n}"
+        json_path = tmp_path / f"run{n}-result.json"
+        argv = [sys.executable, "-m", "bench.cli", "run", os.fspath(scenario), *socketcan_channel.cli_args(),
+                "--speed", repr(float(speed)), "--out", str(out_dir), "--json", str(json_path), *args]
+        done = socketcan_session.run(argv, timeout_s=timeout_s, env=None if env is None else dict(env))
+        result = None
+        if json_path.exists():
+            result = json.loads(json_path.read_text())
+        return ScenarioRun(argv=argv, returncode=done.returncode, stdout=done.stdout, stderr=done.stderr,
+                           out_dir=out_dir, json_path=json_path, result=result)
+
+    return run
+
+
+# ----------------------------------------------------------------------------- INS assertions
+@dataclasses.dataclass(frozen=True)
+class InsFinal:
+    """The last complete INS output of a recording, decoded with the wire contract."""
+
+    layout: str
+    sample_counter: int
+    align_state: int
+    align_state_name: str
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    ins_state_frames: int
+    ins_attitude_records: int
+
+
+ALIGN_STATE_NAMES = {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """An angle wrapped to (-pi, pi]."""
+    a = math.fmod(angle_rad, 2.0 * math.pi)
+    if a > math.pi:
+        a -= 2.0 * math.pi
+    elif a <= -math.pi:
+        a += 2.0 * math.pi
+    return a
+
+
+def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
+    """The final INS state and attitude in a recorded log (any python-can log format).
+
+    The layout follows the frames: any CAN FD frame means the FD contract. An attitude counts
+    only when all messages of the ``ins_attitude`` stream arrived with a good CRC for the same
+    ``SampleCounter`` (the classic layout spreads roll, pitch and heading over three frames).
+    """
+    import can
+
+    import dbc
+
+    frames = list(can.LogReader(os.fspath(log_path)))
+    layout = "fd" if any(f.is_fd for f in frames) else "classic"
+    contract = dbc.load(layout)
+    checker = contract.checker()
+    parts_needed = set(contract.streams["ins_attitude"])
+    pending: dict[int, dict[str, dict]] = {}
+    last_attitude: tuple[int, dict] | None = None
+    records = 0
+    state: int | None = None
+    state_frames = 0
+    for f in frames:
+        r = checker.check(f)
+        if r.signals is None or r.stream not in ("ins_state", "ins_attitude"):
+            continue
+        if r.stream == "ins_state":
+            state = int(r.signals["AlignState"])
+            state_frames += 1
+            continue
+        sc = int(r.signals[dbc.SAMPLE_COUNTER])
+        parts = pending.setdefault(sc, {})
+        parts[r.name] = r.signals
+        if set(parts) == parts_needed:
+            merged: dict = {}
+            for p in parts.values():
+                merged.update(p)
+            last_attitude = (sc, merged)
+            records += 1
+            del pending[sc]
+            for old in [k for k in pending if (sc - k) % 65536 < 32768 and k != sc]:
+                del pending[old]  # older incomplete records can no longer complete in order
+    if last_attitude is None or state is None:
+        raise AssertionError(f"{log_path}: no complete INS attitude record ({records}) or no INS_STATE "
+                             f"frame ({state_frames}) in {len(frames)} frames")
+    sc, sig = last_attitude
+    return InsFinal(layout=layout, sample_counter=sc, align_state=state,
+                    align_state_name=ALIGN_STATE_NAMES.get(state, f"state{state}"),
+                    roll_rad=float(sig["Roll"]), pitch_rad=float(sig["Pitch"]), heading_rad=float(sig["Heading"]),
+                    ins_state_frames=state_frames, ins_attitude_records=records)
+
+
+def check_ins(run: ScenarioRun | str | os.PathLike, *, truth: Mapping[str, float] | None = None,
+              roll_rad: float | None = None, pitch_rad: float | None = None, heading_rad: float | None = None,
+              state: str | None = "aligned") -> InsFinal:
+    """Assert the final INS frames of a run: alignment state and attitude error within tolerance.
+
+    ``run`` is a :class:`ScenarioRun` (its log, ``result.json`` truth and tolerances are used) or
+    a log path (then ``truth`` and all three tolerances must be given). A tolerance left None
+    comes from ``result.json``'s oracle ``tolerance``; the heading error is wrapped to (-pi, pi].
+    """
+    result = run.result if isinstance(run, ScenarioRun) else None
+    log = run.artifact("log") if isinstance(run, ScenarioRun) else Path(run)
+    final = decode_ins_log(log)
+    if state is not None and final.align_state_name != state:
+        raise AssertionError(f"{log}: final AlignState {final.align_state_name!r} ({final.align_state}), "
+                             f"expected {state!r}")
+    truth = dict(truth) if truth is not None else (result or {}).get("truth")
+    if truth is None:
+        raise AssertionError(f"{log}: no truth to compare with (pass truth= or a run with result.json)")
+    given = {"roll_rad": roll_rad, "pitch_rad": pitch_rad, "heading_rad": heading_rad}
+    oracle_tol = (result or {}).get("tolerance") or {}
+    failures = []
+    for axis, tol in given.items():
+        if tol is None:
+            tol = oracle_tol.get(axis)
+        if tol is None:
+            raise AssertionError(f"no tolerance for {axis}: pass {axis}= or judge a run whose result.json "
+                                 "has the oracle's tolerance")
+        err = getattr(final, axis) - float(truth[axis])
+        if axis == "heading_rad":
+            err = wrap_pi(err)
+        if not abs(err) <= tol:
+            failures.append(f"{axis} error {err:+.3e} exceeds {tol:.3e}")
+    if failures:
+        raise AssertionError(f"{log}: final INS attitude (SampleCounter {final.sample_counter}): "
+                             + "; ".join(failures))
+    return final
+
+
+@pytest.fixture
+def assert_ins() -> Callable[..., InsFinal]:
+    """``assert_ins(run, roll_rad=None, pitch_rad=None, heading_rad=None, state="aligned", truth=None)``."""
+    return check_ins
