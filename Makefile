@@ -1,0 +1,36 @@
+# Two commands do all set-up on a fresh machine (Python >= 3.10, make):
+#   make demo   the paper's scenario end to end on python-can's in-process virtual bus
+#   make test   the whole test suite, the SocketCAN tier included
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: demo test venv wiredoc perf clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { \
+	  echo "python3 -m venv failed; installing python3-venv"; \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    (apt-get install -y -qq python3-venv || (apt-get update -qq && apt-get install -y -qq python3-venv)) >/dev/null && $(PYTHON) -m venv $(VENV); \
+	  else echo "make: need the python3-venv package (run: sudo apt-get install python3-venv)"; exit 2; fi; }
+	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
+	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test]'
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+wiredoc: $(STAMP)
+	$(BIN)/imu-bench wiredoc
+
+perf: $(STAMP)
+	$(BIN)/imu-bench perf
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info .pytest_cache .hypothesis
