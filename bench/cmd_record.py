@@ -1,0 +1,81 @@
+"""`imu-bench record`: record any bus to a python-can log, with a decoded summary at the end."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from bench.buses import BusSpec, add_bus_arguments, open_bus
+from bench.errors import InputError
+
+NAME = "record"
+HELP = "record a CAN bus to a log file (format by extension) and summarise it through the DBC"
+
+
+def add_arguments(p) -> None:
+    add_bus_arguments(p)
+    p.add_argument("--out", type=Path, required=True, help="log file: .log (candump), .asc, .blf, .csv, .trc")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--layout", choices=("classic", "fd"), default="classic", help="DBC layout used for the summary")
+    p.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
+
+
+class Summary:
+    """Per-message counts, rates and CRC/counter errors, accumulated frame by frame (constant memory)."""
+
+    def __init__(self, contract):
+        self.checker = contract.checker()
+        self.stats: dict[str, dict] = {}
+
+    def add(self, f) -> None:
+        import dbc
+
+        r = self.checker.check(f)
+        key = r.name or ("(error frame)" if r.status == dbc.Status.ERROR_FRAME else f"unknown 0x{f.arbitration_id:X}")
+        s = self.stats.get(key)
+        if s is None:
+            s = self.stats[key] = {"n": 0, "t0": f.timestamp, "t1": f.timestamp, "crc": 0, "counter": 0, "lost": 0}
+        s["n"] += 1
+        s["t1"] = f.timestamp
+        s["crc"] += r.status == dbc.Status.BAD_CRC
+        s["counter"] += r.status in (dbc.Status.REPEATED, dbc.Status.WRONG_SEQUENCE)
+        s["lost"] += r.lost
+
+    def rows(self) -> list[tuple]:
+        out = []
+        for k, s in sorted(self.stats.items()):
+            span = s["t1"] - s["t0"]
+            out.append((k, s["n"], (s["n"] - 1) / span if span > 0 else float("nan"), s["crc"], s["counter"], s["lost"]))
+        return out
+
+
+def print_summary(rows) -> None:
+    print(f"{'message':22s} {'frames':>8s} {'rate/s':>9s} {'crc err':>8s} {'ctr err':>8s} {'lost':>6s}")
+    for name, n, rate, crc, ctr, lost in rows:
+        print(f"{name:22s} {n:8d} {rate:9.1f} {crc:8d} {ctr:8d} {lost:6d}")
+
+
+def run(args) -> int:
+    import dbc
+    from bench.recorder import Recorder, StopSignals
+
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    contract = dbc.load(args.layout)
+    bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
+    summary = Summary(contract)
+    rec = Recorder(args.out)
+    t_end = time.monotonic() + args.duration if args.duration else None
+    try:
+        with StopSignals() as stop:
+            while not stop.stopped and (t_end is None or time.monotonic() < t_end):
+                m = bus.recv(timeout=0.1)
+                if m is not None:
+                    rec.on_frame(m)
+                    summary.add(m)
+    finally:
+        rec.close()
+        bus.shutdown()
+    print(f"recorded {rec.frames} frames to {args.out}")
+    print_summary(summary.rows())
+    return 0

@@ -1,0 +1,70 @@
+"""`imu-bench run SCENARIO`: run a scenario, record it, judge it against the oracle."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from bench.buses import BusSpec, add_bus_arguments
+from bench.errors import InputError
+
+NAME = "run"
+HELP = "run a scenario end to end, record every frame, and judge the DUT against the oracle"
+
+
+def _speed(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed must be a number > 0, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"--speed must be a number > 0, got {text!r}")
+    return v
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scenario", help="scenario file (TOML) or the name of a shipped scenario (see `imu-bench scenarios`)")
+    add_bus_arguments(p)
+    p.add_argument("--speed", type=_speed, default=None,
+                   help="pacing for runs on a real interface, x real time (default: the scenario's run.speed, else 1.0)")
+    p.add_argument("--dut", choices=("shim", "external"), default="shim",
+                   help="'shim': run the DUT shim; 'external': a real INS computer is on the bus")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<timestamp>/)")
+    p.add_argument("--log-format", default=".log", choices=(".log", ".asc", ".blf", ".csv", ".trc"),
+                   help="frame log format by extension (default .log, candump format)")
+    p.add_argument("--json", type=Path, default=None, help="also write the result to this file")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of IMU time (default: the scenario's end)")
+    p.add_argument("--no-plot", action="store_true", help="do not write plot.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no table: the verdict line only")
+
+
+def run(args) -> int:
+    from bench import runner
+    from bench.report import summary_table, write_json
+    from bench.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:
+        raise InputError("--dut external needs a real bus: give -i and -c")
+    bus = None
+    if args.interface is not None and args.interface != "virtual" or args.channel is not None:
+        bus = BusSpec.from_args(args)
+    speed = args.speed if args.speed is not None else float(getattr(scenario.run, "speed", 1.0) or 1.0)
+    out = args.out or runner.default_out_dir(scenario.name)
+    opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,
+                             progress=(not args.quiet) and sys.stderr.isatty(), plot=not args.no_plot,
+                             duration_s=args.duration)
+    result = runner.run(scenario, opts)
+    if args.json:
+        write_json(args.json, result)
+    if args.quiet:
+        print(f"{scenario.name}: {result['verdict']}")
+    else:
+        print(summary_table(result))
+        print(f"artifacts in {out}")
+    return 0 if result["verdict"] == "pass" else 1

@@ -1,0 +1,231 @@
+"""The bench's own view of the bus: INS outputs decoded by name, joined into timeline rows.
+
+The monitor is an independent listener: it checks every frame with its own contract checker,
+counts IMU frames and samples per stream, and assembles the INS attitude, state and
+diagnostic records by their ``SampleCounter`` (the IMU sample they refer to). One timeline row
+is made per complete attitude record.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import can
+
+import dbc
+
+ALIGN_STATES = {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}
+
+
+def wrap_pi(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    w = math.fmod(a + math.pi, 2 * math.pi)
+    if w <= 0:
+        w += 2 * math.pi
+    return w - math.pi
+
+
+def azimuth_from_control_rates(w_E_c: float, w_N_c: float) -> float:
+    """Azimuth of the computed frame implied by its horizontal control rates (paper eq 22).
+
+    The control rates carry the horizontal Earth rate, which points North with magnitude
+    Omega cos L. A computed frame turned by psi about its vertical (c = Rz(psi) n) sees it as
+    (w_E_c, w_N_c) = Omega cos L (sin psi, cos psi): psi = atan2(w_E_c, w_N_c).
+    """
+    return math.atan2(w_E_c, w_N_c)
+
+
+@dataclass
+class TimelineRow:
+    k: int
+    t_s: float
+    state: str
+    heading_averaged: bool
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    heading_inst_rad: float
+    truth_roll_rad: float
+    truth_pitch_rad: float
+    truth_heading_rad: float
+    w_E_c: float = math.nan
+    w_N_c: float = math.nan
+
+    @property
+    def roll_err_rad(self) -> float:
+        return self.roll_rad - self.truth_roll_rad
+
+    @property
+    def pitch_err_rad(self) -> float:
+        return self.pitch_rad - self.truth_pitch_rad
+
+    @property
+    def heading_err_rad(self) -> float:
+        return wrap_pi(self.heading_rad - self.truth_heading_rad)
+
+    @property
+    def heading_inst_err_rad(self) -> float:
+        return wrap_pi(self.heading_inst_rad - self.truth_heading_rad)
+
+
+@dataclass
+class StreamCounts:
+    frames: int = 0
+    bad_crc: int = 0
+    counter_errors: int = 0
+    lost_frames: int = 0
+    other: int = 0
+
+
+@dataclass
+class MonitorCounts:
+    imu_frames: int = 0
+    ins_frames: int = 0
+    unknown_frames: int = 0
+    error_frames: int = 0
+    imu_samples_seen: int = 0
+    imu_samples_missing: int = 0
+    by_message: dict = field(default_factory=dict)
+
+
+class Monitor:
+    """Decodes the bus for the bench. ``truth_at(k)`` gives the true (roll, pitch, heading) of sample k."""
+
+    def __init__(self, contract: dbc.Contract, rate_hz: float, truth_at: Callable[[int], tuple[float, float, float]],
+                 on_row: Callable[[TimelineRow], None] | None = None):
+        self.contract = contract
+        self.rate_hz = float(rate_hz)
+        self.truth_at = truth_at
+        self.on_row = on_row
+        self.checker = contract.checker()
+        self.counts = MonitorCounts()
+        self._imu_sample_msgs = set(contract.streams["imu_sample"])
+        self._att_msgs = contract.streams["ins_attitude"]
+        self._pending_att: dict[int, dict] = {}
+        self._diag: dict[int, dict] = {}
+        self._pending_diag: dict[int, dict] = {}
+        self.last_state: dict | None = None
+        self._k_imu: int | None = None
+        self._last_sample_sc: int | None = None
+        self._avg_sum = [0.0, 0.0]
+        self._avg_n = 0
+        self.rows = 0
+        self.last_row: TimelineRow | None = None
+        self.states_seen: list[tuple[float, str]] = []
+
+    # --- sample counter unwrapping on the IMU time base
+    def _note_imu_counter(self, sc: int) -> None:
+        if self._last_sample_sc is None:
+            self._k_imu = sc
+            self.counts.imu_samples_seen += 1
+        elif sc != self._last_sample_sc:
+            step = (sc - self._last_sample_sc) % 65536
+            self._k_imu += step
+            self.counts.imu_samples_seen += 1
+            self.counts.imu_samples_missing += max(0, step - 1)
+        self._last_sample_sc = sc
+
+    def k_of(self, sc: int) -> int:
+        """The full sample index of a 16-bit SampleCounter, the closest one at or before the IMU's latest."""
+        if self._k_imu is None:
+            return sc
+        return self._k_imu - ((self._k_imu - sc) % 65536)
+
+    def on_frame(self, frame: can.Message) -> None:
+        r = self.checker.check(frame)
+        st = r.status
+        if st == dbc.Status.ERROR_FRAME:
+            self.counts.error_frames += 1
+            return
+        if st == dbc.Status.UNKNOWN_ID:
+            self.counts.unknown_frames += 1
+            return
+        name = r.spec.name
+        mc = self.counts.by_message.get(name)
+        if mc is None:
+            mc = self.counts.by_message[name] = StreamCounts()
+        mc.frames += 1
+        if st == dbc.Status.BAD_CRC:
+            mc.bad_crc += 1
+        elif st in (dbc.Status.REPEATED, dbc.Status.WRONG_SEQUENCE):
+            mc.counter_errors += 1
+        elif st in (dbc.Status.WRONG_LENGTH, dbc.Status.REMOTE_FRAME):
+            mc.other += 1
+        mc.lost_frames += r.lost
+        stream = r.spec.stream
+        if stream.startswith("imu"):
+            self.counts.imu_frames += 1
+            if name in self._imu_sample_msgs and r.signals is not None and st != dbc.Status.BAD_CRC:
+                self._note_imu_counter(r.signals["SampleCounter"])
+            return
+        self.counts.ins_frames += 1
+        if not r.usable:
+            return
+        s = r.signals
+        if stream == "ins_state":
+            self.last_state = s
+            state = ALIGN_STATES.get(s["AlignState"], f"state{s['AlignState']}")
+            if not self.states_seen or self.states_seen[-1][1] != state:
+                self.states_seen.append((self.k_of(s["SampleCounter"]) / self.rate_hz, state))
+        elif stream == "ins_diag":
+            sc = s["SampleCounter"]
+            rec = self._pending_diag.setdefault(sc, {})
+            rec.update(s)
+            if len(rec) >= len(self.contract.stream_signals("ins_diag")):
+                self._diag = {sc: self._pending_diag.pop(sc)}
+                self._pending_diag.clear()
+                heading_avg = bool(self.last_state and self.last_state.get("HeadingAveraged"))
+                if heading_avg:
+                    self._avg_sum[0] += rec["CtrlRateE"]
+                    self._avg_sum[1] += rec["CtrlRateN"]
+                    self._avg_n += 1
+                self._emit_ready()
+        elif stream == "ins_attitude":
+            sc = s["SampleCounter"]
+            rec = self._pending_att.setdefault(sc, {})
+            rec.update(s)
+            rec.setdefault("_names", set()).add(name)
+            if len(rec["_names"]) == len(self._att_msgs):
+                self._emit_ready()
+
+    def _emit_ready(self) -> None:
+        for sc in list(self._pending_att):
+            rec = self._pending_att[sc]
+            if len(rec.get("_names", ())) != len(self._att_msgs):
+                continue
+            if len(self.contract.stream_signals("ins_diag")) and sc not in self._diag and len(self._pending_att) < 3:
+                # wait for the diagnostic record of the same sample (it follows within the cycle)
+                continue
+            del self._pending_att[sc]
+            self._make_row(sc, rec, self._diag.get(sc))
+
+    def flush(self) -> None:
+        for sc in list(self._pending_att):
+            rec = self._pending_att.pop(sc)
+            if len(rec.get("_names", ())) == len(self._att_msgs):
+                self._make_row(sc, rec, self._diag.get(sc))
+
+    def _make_row(self, sc: int, att: dict, diag: dict | None) -> None:
+        k = self.k_of(sc)
+        state = self.last_state or {}
+        averaged = bool(state.get("HeadingAveraged"))
+        heading = att["Heading"]
+        heading_inst = heading
+        w_E = w_N = math.nan
+        if diag is not None:
+            w_E, w_N = diag["CtrlRateE"], diag["CtrlRateN"]
+            if averaged and self._avg_n:
+                # the published heading uses the averaged control rates; swap in the instantaneous ones
+                psi_avg = azimuth_from_control_rates(self._avg_sum[0] / self._avg_n, self._avg_sum[1] / self._avg_n)
+                heading_inst = heading - psi_avg + azimuth_from_control_rates(w_E, w_N)
+        tr, tp, th = self.truth_at(k)
+        row = TimelineRow(k=k, t_s=k / self.rate_hz, state=ALIGN_STATES.get(state.get("AlignState"), "unknown"),
+                          heading_averaged=averaged, roll_rad=att["Roll"], pitch_rad=att["Pitch"], heading_rad=heading,
+                          heading_inst_rad=heading_inst, truth_roll_rad=tr, truth_pitch_rad=tp, truth_heading_rad=th,
+                          w_E_c=w_E, w_N_c=w_N)
+        self.rows += 1
+        self.last_row = row
+        if self.on_row is not None:
+            self.on_row(row)

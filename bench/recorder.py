@@ -1,0 +1,151 @@
+"""Record every frame of a run, both directions, streaming and in constant memory.
+
+The log format follows the file extension through python-can's ``can.Logger`` (``.log``
+candump format by default, also ``.asc``, ``.blf``, ``.csv``, ``.trc``). The manifest is
+written at the start (status "running") and rewritten at the end ("complete" or
+"interrupted"), so a killed run still says what it was.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import os
+import platform
+import signal
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import can
+
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc")
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in ("imu-can-bench", "python-can", "cantools", "numpy", "matplotlib"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    out["python"] = platform.python_version()
+    return out
+
+
+class Recorder:
+    """A bus recording: frames to a python-can log, flushed regularly; counts per direction."""
+
+    def __init__(self, path: Path, *, flush_every: int = 2000):
+        from bench.errors import InputError
+
+        self.path = Path(path)
+        if self.path.suffix.lower() not in LOG_SUFFIXES:
+            raise InputError(f"--log-format: {self.path.suffix!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = can.Logger(str(self.path))
+        self._flush_every = flush_every
+        self._since_flush = 0
+        self.frames = 0
+        self.closed = False
+
+    def on_frame(self, frame: can.Message) -> None:
+        self._writer.on_message_received(frame)
+        self.frames += 1
+        self._since_flush += 1
+        if self._since_flush >= self._flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        self._since_flush = 0
+        f = getattr(self._writer, "file", None)
+        if f is not None and hasattr(f, "flush") and not getattr(f, "closed", False):
+            f.flush()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._writer.stop()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class TruthWriter:
+    """The truth time series (CSV, streaming): t_s and the true attitude of every sample."""
+
+    COLUMNS = ("k", "t_s", "roll_rad", "pitch_rad", "heading_rad", "gyro_temp_degC", "accel_temp_degC", "warming_up")
+
+    def __init__(self, path: Path, every: int = 1):
+        self.path = Path(path)
+        self._f = open(self.path, "w", newline="")
+        self._w = csv.writer(self._f)
+        self._w.writerow(self.COLUMNS)
+        self.every = max(1, int(every))
+
+    def write_chunk(self, chunk) -> None:
+        sl = slice(None, None, self.every)
+        rows = zip(chunk.k[sl], chunk.t_s[sl], chunk.truth_roll_rad[sl], chunk.truth_pitch_rad[sl],
+                   chunk.truth_heading_rad[sl], chunk.gyro_temp_degC[sl], chunk.accel_temp_degC[sl],
+                   chunk.warming_up[sl])
+        self._w.writerows((int(k), f"{t:.6f}", f"{r:.12g}", f"{p:.12g}", f"{h:.12g}", f"{g:.4f}", f"{a:.4f}", int(w))
+                          for k, t, r, p, h, g, a, w in rows)
+        self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+
+class Manifest:
+    """manifest.json: what was run, with what, and whether it finished."""
+
+    def __init__(self, path: Path, content: dict):
+        self.path = Path(path)
+        self.content = {"status": "running", "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+                        "argv": sys.argv, "host": platform.node(), "versions": package_versions(), **content}
+        self.write()
+
+    def update(self, **kw) -> None:
+        self.content.update(kw)
+        self.write()
+
+    def finish(self, status: str, **kw) -> None:
+        self.content.update(status=status, ended_utc=_dt.datetime.now(_dt.timezone.utc).isoformat(), **kw)
+        self.write()
+
+    def write(self) -> None:
+        tmp = self.path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(self.content, indent=2, default=str) + "\n")
+        os.replace(tmp, self.path)
+
+
+class StopSignals:
+    """Turn SIGINT and SIGTERM into a flag (and a KeyboardInterrupt at a safe point) while recording."""
+
+    def __init__(self):
+        self.signal_name: str | None = None
+        self._old = {}
+
+    def __enter__(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[s] = signal.signal(s, self._handle)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        self.signal_name = signal.Signals(signum).name
+
+    @property
+    def stopped(self) -> bool:
+        return self.signal_name is not None
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)

@@ -1,0 +1,428 @@
+"""The one place that runs a scenario: emulator -> frames -> DUT shim -> INS frames -> bench.
+
+Two modes, same outputs (frames log, truth.csv, manifest.json, timeline.csv, result.json,
+plot.png):
+- in one process over python-can's ``virtual`` interface, lock-step on the IMU time base:
+  deterministic and as fast as possible (the default);
+- across processes on any python-can interface (``-i socketcan -c vcan0``): the emulator and
+  the DUT shim run as separate OS processes paced at ``speed`` x real time, the bench records
+  the bus and judges. ``dut="external"`` leaves the DUT out, for a real INS computer.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+import dbc
+from bench import wiring
+from bench.buses import BusSpec, open_bus, unique_virtual_channel
+from bench.errors import BenchError, BusError
+from bench.monitor import Monitor
+from bench.recorder import Manifest, Recorder, StopSignals, TruthWriter
+from bench.report import Timeline, plot_run, summary_table, write_json, write_timeline
+
+CHUNK_SAMPLES = 4096
+
+
+@dataclass
+class RunOptions:
+    out_dir: Path
+    bus: BusSpec | None = None  # None: in-process virtual bus, lock-step
+    speed: float = 1.0
+    dut: str = "shim"  # "shim" or "external"
+    log_name: str = "frames.log"
+    progress: bool = False
+    plot: bool = True
+    duration_s: float | None = None  # default: the scenario's end
+    startup_timeout_s: float = 30.0
+    extra_manifest: dict = field(default_factory=dict)
+
+
+class RunInterrupted(BenchError):
+    """The run was stopped by SIGINT or SIGTERM; what was recorded is kept."""
+
+    def __init__(self, signal_name: str, out_dir: Path):
+        super().__init__(f"run interrupted by {signal_name}; recording kept in {out_dir}")
+        self.signal_name = signal_name
+        self.exit_status = 130 if signal_name == "SIGINT" else 143
+
+
+def default_out_dir(name: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{name}-{stamp}"
+
+
+class _Progress:
+    def __init__(self, enabled: bool, total: int, desc: str):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            # delay: runs shorter than a couple of seconds never show a bar
+            self.bar = tqdm(total=total, desc=desc, unit="sample", unit_scale=True, delay=2.0, leave=False,
+                            file=sys.stderr, dynamic_ncols=True)
+
+    def update(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _manifest_content(scenario, contract, opts: RunOptions, mode: str) -> dict:
+    return {
+        "scenario": scenario.name,
+        "scenario_source": str(getattr(scenario, "source", "") or ""),
+        "scenario_data": scenario.to_dict(),
+        "seed": scenario.run.seed,
+        "mode": mode,
+        "interface": opts.bus.describe() if opts.bus else "virtual (in-process, lock-step)",
+        "speed": opts.speed if opts.bus else None,
+        "dut": opts.dut,
+        "layout": contract.layout,
+        "dbc": {contract.path.name: contract.sha256},
+        "log": opts.log_name,
+        "faults": [],
+        **opts.extra_manifest,
+    }
+
+
+def run(scenario, opts: RunOptions) -> dict:
+    """Run a scenario and write every artifact; returns the result dictionary (result.json)."""
+    contract = dbc.load(scenario.imu.layout)
+    out = Path(opts.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if opts.bus is None:
+        return _run_in_process(scenario, contract, out, opts)
+    return _run_across_processes(scenario, contract, out, opts)
+
+
+def _end_samples(scenario, opts: RunOptions) -> int:
+    t_end = opts.duration_s if opts.duration_s is not None else wiring.run_end_s(scenario)
+    return int(round(t_end * scenario.imu.rate_hz))
+
+
+def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
+    import emulator
+    import dut_shim
+
+    rate = float(scenario.imu.rate_hz)
+    n_total = _end_samples(scenario, opts)
+    imu_cfg = wiring.imu_config(scenario)
+    shim_cfg = wiring.shim_config(scenario)
+    gen = emulator.ImuGenerator(imu_cfg, np.random.default_rng(scenario.run.seed))
+    channel = unique_virtual_channel()
+    imu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True, receive_own_messages=True)
+    manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "in-process"))
+    faults = wiring.faults(scenario, contract, manifest)
+    tx = emulator.Transmitter(imu_bus, contract, imu_cfg, faults=faults)
+    shim = dut_shim.Shim(shim_cfg, contract, tx_bus=dut_bus) if opts.dut == "shim" else None
+    truth = _TruthRing()
+    timeline = Timeline()
+    monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
+    recorder = Recorder(out / opts.log_name)
+    truth_writer = TruthWriter(out / "truth.csv")
+    progress = _Progress(opts.progress, n_total, scenario.name)
+    imu_sent = 0
+    t_wall0 = time.perf_counter()
+    interrupted = None
+    try:
+        with StopSignals() as stop:
+            done = 0
+            while done < n_total and not stop.stopped:
+                chunk = gen.next_chunk(min(CHUNK_SAMPLES, n_total - done))
+                truth.add(chunk)
+                truth_writer.write_chunk(chunk)
+                recv = dut_bus.recv
+                for i in range(len(chunk.k)):
+                    t = float(chunk.t_s[i])
+                    for frame in tx.frames_for_sample(chunk, i):
+                        imu_bus.send(frame)
+                        imu_sent += 1
+                    if shim is not None:
+                        # deliver what the DUT's bus received, then let the DUT run its tick
+                        m = recv(0)
+                        while m is not None:
+                            recorder.on_frame(m)
+                            monitor.on_frame(m)
+                            if m.is_rx:
+                                shim.on_frame(m, t)
+                            m = recv(0)
+                        shim.tick(t)
+                    m = recv(0)
+                    while m is not None:
+                        recorder.on_frame(m)
+                        monitor.on_frame(m)
+                        m = recv(0)
+                    # the emulator's bus receives the INS frames too; nobody reads them there
+                    while imu_bus.recv(0) is not None:
+                        pass
+                    if stop.stopped:
+                        break
+                done += len(chunk.k)
+                progress.update(len(chunk.k))
+            if stop.stopped:
+                interrupted = stop.signal_name
+    finally:
+        progress.close()
+        recorder.close()
+        truth_writer.close()
+        imu_bus.shutdown()
+        dut_bus.shutdown()
+    wall_s = time.perf_counter() - t_wall0
+    monitor.flush()
+    dut_counts = wiring.shim_counters(shim) if shim is not None else None
+    extra = {"wall_s": wall_s, "realtime_factor": (n_total / rate) / wall_s if wall_s > 0 else math.inf,
+             "imu_sent": imu_sent, "tx": wiring.tx_stats(tx)}
+    return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+class _TruthRing:
+    """The truth of recent samples (two chunks back), for the monitor's error computation."""
+
+    def __init__(self):
+        self._chunks = []
+
+    def add(self, chunk) -> None:
+        self._chunks.append(chunk)
+        if len(self._chunks) > 2:
+            self._chunks.pop(0)
+
+    def at(self, k: int) -> tuple[float, float, float]:
+        for c in reversed(self._chunks):
+            i = int(k - c.k[0])
+            if 0 <= i < len(c.k):
+                return float(c.truth_roll_rad[i]), float(c.truth_pitch_rad[i]), float(c.truth_heading_rad[i])
+        c = self._chunks[-1] if k > self._chunks[-1].k[-1] else self._chunks[0]
+        i = -1 if k > c.k[-1] else 0
+        return float(c.truth_roll_rad[i]), float(c.truth_pitch_rad[i]), float(c.truth_heading_rad[i])
+
+
+class _TruthSeries:
+    """The whole truth series, generated by the bench from the scenario and seed (cross-process runs)."""
+
+    def __init__(self, scenario, n_total: int):
+        import emulator
+
+        gen = emulator.ImuGenerator(wiring.imu_config(scenario), np.random.default_rng(scenario.run.seed))
+        parts = []
+        done = 0
+        while done < n_total:
+            c = gen.next_chunk(min(65536, n_total - done))
+            parts.append(np.column_stack([c.truth_roll_rad, c.truth_pitch_rad, c.truth_heading_rad]).astype(np.float64))
+            done += len(c.k)
+        self.k0 = 1
+        self.values = np.concatenate(parts) if parts else np.zeros((0, 3))
+
+    def at(self, k: int) -> tuple[float, float, float]:
+        i = min(max(int(k) - self.k0, 0), len(self.values) - 1)
+        r, p, h = self.values[i]
+        return float(r), float(p), float(h)
+
+
+def _spawn(cmd: list[str], log_path: Path) -> subprocess.Popen:
+    f = open(log_path, "w")
+    try:
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+    finally:
+        f.close()
+
+
+def _console_script(name: str) -> str:
+    exe = Path(sys.executable).with_name(name)
+    return str(exe) if exe.exists() else name
+
+
+def _stop_process(p: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int | None:
+    if p.poll() is None:
+        try:
+            p.send_signal(sig)
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5)
+    return p.returncode
+
+
+def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> dict:
+    rate = float(scenario.imu.rate_hz)
+    n_total = _end_samples(scenario, opts)
+    t_end = n_total / rate
+    spec = opts.bus.resolved()
+    spec = BusSpec(spec.interface, spec.channel, spec.bitrate, spec.data_bitrate, contract.is_fd, spec.extra)
+    bus = open_bus(spec)
+    manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "across-processes"))
+    imu_json = out / "emulator-config.json"
+    imu_json.write_text(json.dumps(wiring.imu_config(scenario).to_dict(), indent=2) + "\n")
+    procs: dict[str, subprocess.Popen] = {}
+    fd_flag = ["--fd"] if contract.is_fd else []
+    truth = _TruthSeries(scenario, n_total)
+    timeline = Timeline()
+    monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
+    recorder = Recorder(out / opts.log_name)
+    progress = _Progress(opts.progress, n_total, scenario.name)
+    interrupted = None
+    dut_counts = None
+    t_wall0 = time.perf_counter()
+    try:
+        with StopSignals() as stop:
+            if opts.dut == "shim":
+                shim_json = out / "dut-config.json"
+                shim_json.write_text(json.dumps(wiring.shim_config(scenario).to_dict(), indent=2) + "\n")
+                cmd = [_console_script("dut-shim"), "--config", str(shim_json), *spec.cli_args(), *fd_flag,
+                       "--layout", contract.layout, "--speed", repr(opts.speed),
+                       "--summary", str(out / "dut-summary.json"), "--ready-file", str(out / "dut.ready")]
+                procs["dut"] = _spawn(cmd, out / "dut-shim.out")
+                _wait_ready(procs["dut"], out / "dut.ready", out / "dut-shim.out", opts.startup_timeout_s, "dut-shim")
+            cmd = [_console_script("imu-emulator"), "--config", str(imu_json), *spec.cli_args(), *fd_flag,
+                   "--layout", contract.layout, "--speed", repr(opts.speed), "--seed", str(scenario.run.seed),
+                   "--duration", repr(t_end), "--summary", str(out / "emulator-summary.json")]
+            procs["emulator"] = _spawn(cmd, out / "emulator.out")
+            em = procs["emulator"]
+            last_seen = 0
+            deadline_after_end = None
+            while not stop.stopped:
+                m = bus.recv(timeout=0.05)
+                if m is not None:
+                    recorder.on_frame(m)
+                    monitor.on_frame(m)
+                    seen = monitor.counts.imu_samples_seen
+                    if seen - last_seen >= 256:
+                        progress.update(seen - last_seen)
+                        last_seen = seen
+                    continue
+                if em.poll() is not None:
+                    # the IMU is done; give the DUT one INS cycle (in bus time) to publish its last output
+                    if deadline_after_end is None:
+                        deadline_after_end = time.monotonic() + max(0.5, 0.3 / max(opts.speed, 1e-6))
+                    elif time.monotonic() > deadline_after_end:
+                        break
+                if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
+                    raise BusError(f"dut-shim exited early with status {procs['dut'].returncode}: "
+                                   f"{_last_line(out / 'dut-shim.out')}")
+            if stop.stopped:
+                interrupted = stop.signal_name
+            if em.poll() is not None and em.returncode not in (0,) and not interrupted:
+                raise BusError(f"imu-emulator failed with status {em.returncode}: {_last_line(out / 'emulator.out')}")
+    finally:
+        progress.close()
+        for name in ("emulator", "dut"):
+            if name in procs:
+                _stop_process(procs[name])
+        recorder.close()
+        bus.shutdown()
+    wall_s = time.perf_counter() - t_wall0
+    monitor.flush()
+    if (out / "dut-summary.json").is_file():
+        dut_counts = json.loads((out / "dut-summary.json").read_text()).get("counters")
+    em_summary = json.loads((out / "emulator-summary.json").read_text()) if (out / "emulator-summary.json").is_file() else {}
+    extra = {"wall_s": wall_s, "imu_sent": em_summary.get("frames_sent", monitor.counts.imu_frames), "tx": em_summary}
+    return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no output)"
+    return lines[-1] if lines else "(no output)"
+
+
+def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, what: str) -> None:
+    t0 = time.monotonic()
+    while not ready.exists():
+        if p.poll() is not None:
+            raise BusError(f"{what} exited with status {p.returncode}: {_last_line(log)}")
+        if time.monotonic() - t0 > timeout_s:
+            raise BusError(f"{what} did not become ready within {timeout_s:.0f} s: {_last_line(log)}")
+        time.sleep(0.02)
+
+
+def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted):
+    from bench import oracle
+
+    cols = timeline.columns()
+    t = cols["t_s"]
+    pred = tol = None
+    if len(t):
+        pred = oracle.predict(scenario, t)
+        tol = oracle.tolerance(scenario, t)
+    write_timeline(out / "timeline.csv", cols, pred, tol)
+    last = monitor.last_row
+    state = monitor.last_state
+    align_state = "none" if state is None else {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}.get(state["AlignState"], "unknown")
+    mc = monitor.counts
+    crc_errors = sum(c.bad_crc for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
+    counter_errors = sum(c.counter_errors for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
+    frames = {
+        "imu_sent": int(extra.get("imu_sent", mc.imu_frames)),
+        "imu_samples_valid": int(dut_counts["imu_samples_valid"]) if dut_counts else None,
+        "imu_samples_lost": int(dut_counts["imu_samples_lost"]) if dut_counts else int(mc.imu_samples_missing),
+        "crc_errors": int(dut_counts["crc_errors"]) if dut_counts else crc_errors,
+        "counter_errors": int(dut_counts["counter_errors"]) if dut_counts else counter_errors,
+        "ins_received": int(mc.ins_frames),
+        "recorded": int(recorder.frames),
+        "bench_imu_frames": int(mc.imu_frames),
+        "bench_imu_samples_missing": int(mc.imu_samples_missing),
+    }
+    result = {
+        "scenario": scenario.name,
+        "verdict": "unjudged",
+        "t_end_s": float(last.t_s) if last else 0.0,
+        "alignment_state": align_state,
+        "truth": None, "estimate": None, "error": None, "predicted": None, "tolerance": None,
+        "frames": frames,
+        "artifacts": {"log": str(out / opts.log_name), "timeline": str(out / "timeline.csv"),
+                      "plot": str(out / "plot.png"), "manifest": str(out / "manifest.json"),
+                      "truth": str(out / "truth.csv") if (out / "truth.csv").exists() else None},
+        "reasons": [],
+        "run": {k: v for k, v in extra.items() if k != "tx"},
+        "dut_counters": dut_counts,
+        "states": [{"t_s": ts, "state": s} for ts, s in monitor.states_seen],
+    }
+    if last is not None:
+        i = len(t) - 1
+        result["truth"] = {"roll_rad": last.truth_roll_rad, "pitch_rad": last.truth_pitch_rad, "heading_rad": last.truth_heading_rad}
+        result["estimate"] = {"roll_rad": last.roll_rad, "pitch_rad": last.pitch_rad, "heading_rad": last.heading_rad}
+        result["error"] = {"roll_rad": last.roll_err_rad, "pitch_rad": last.pitch_err_rad, "heading_rad": last.heading_err_rad,
+                           "heading_inst_rad": last.heading_inst_err_rad}
+        result["predicted"] = {a: float(np.broadcast_to(getattr(pred, f"{a}_err_rad"), t.shape)[i]) for a in ("roll", "pitch", "heading")}
+        result["predicted"] = {f"{a}_rad": v for a, v in result["predicted"].items()}
+        result["tolerance"] = {f"{a}_rad": float(np.broadcast_to(getattr(tol, f"{a}_rad"), t.shape)[i]) for a in ("roll", "pitch", "heading")}
+    if interrupted:
+        result["verdict"] = "interrupted"
+        result["reasons"].append(f"run interrupted by {interrupted}")
+    elif last is None:
+        result["verdict"] = "fail"
+        result["reasons"].append("no INS attitude output was received")
+    else:
+        v = oracle.judge(scenario, result["error"], timeline=cols, alignment_state=align_state)
+        result["verdict"] = "pass" if v.passed else "fail"
+        result["reasons"] = list(v.reasons)
+    write_json(out / "result.json", result)
+    if opts.plot and len(t):
+        from bench.oracle import paper_marks
+
+        plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
+                 marks=paper_marks(scenario))
+    manifest.finish("interrupted" if interrupted else "complete", frames_recorded=recorder.frames,
+                    interrupted_by=interrupted, verdict=result["verdict"])
+    if interrupted:
+        raise RunInterrupted(interrupted, out)
+    return result
