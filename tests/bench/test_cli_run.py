@@ -1,0 +1,103 @@
+"""`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar."""
+
+import json
+import os
+import pty
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+BIN = Path(sys.executable).parent
+IMU_BENCH = str(BIN / "imu-bench")
+
+RESULT_KEYS = {"scenario", "verdict", "t_end_s", "alignment_state", "truth", "estimate", "error", "predicted",
+               "tolerance", "frames", "artifacts"}
+ANGLE_KEYS = {"roll_rad", "pitch_rad", "heading_rad"}
+FRAME_KEYS = {"imu_sent", "imu_samples_valid", "imu_samples_lost", "crc_errors", "counter_errors", "ins_received"}
+TIMELINE_COLS = ["t_s", "state", "roll_err_rad", "pitch_err_rad", "heading_err_rad", "heading_inst_err_rad",
+                 "pred_roll_err_rad", "pred_pitch_err_rad", "pred_heading_err_rad"]
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    p = subprocess.run([IMU_BENCH, "run", "paper-fig6-8", "--out", str(out), "--json", str(out / "copy.json")],
+                       capture_output=True, text=True, timeout=300)
+    return out, p
+
+
+def test_run_writes_every_artifact(paper_run):
+    out, p = paper_run
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "verdict: PASS" in p.stdout
+    result = json.loads((out / "result.json").read_text())
+    assert RESULT_KEYS <= set(result)
+    for k in ("truth", "estimate", "error", "predicted", "tolerance"):
+        assert ANGLE_KEYS <= set(result[k]), k
+    assert FRAME_KEYS <= set(result["frames"])
+    assert result["verdict"] == "pass" and result["alignment_state"] == "aligned"
+    assert result["t_end_s"] == pytest.approx(300.0, abs=0.1)  # start 0 + coarse 0 + fine 300 s
+    for name in ("log", "timeline", "plot", "manifest"):
+        assert Path(result["artifacts"][name]).is_file(), name
+    assert json.loads((out / "copy.json").read_text()) == result
+    header = (out / "timeline.csv").read_text().splitlines()[0].split(",")
+    assert all(c in header for c in TIMELINE_COLS)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "complete" and manifest["seed"] == 1
+    assert set(manifest["dbc"]) == {"imu_classic.dbc"} and len(manifest["dbc"]["imu_classic.dbc"]) == 64
+    assert {"python-can", "cantools", "numpy"} <= set(manifest["versions"])
+
+
+def test_log_rereads_with_the_counts_the_result_states(paper_run):
+    out, _ = paper_run
+    result = json.loads((out / "result.json").read_text())
+    imu_ids = set(range(0x100, 0x106))
+    ins_ids = {0x200, 0x201, 0x202, 0x203, 0x210, 0x211, 0x212, 0x213}
+    n_imu = n_ins = n = 0
+    for m in can.LogReader(str(out / "frames.log")):
+        n += 1
+        n_imu += m.arbitration_id in imu_ids
+        n_ins += m.arbitration_id in ins_ids
+    assert n_imu == result["frames"]["imu_sent"]
+    # 300 s at 100 Hz, six frames per sample in the classic layout
+    assert n_imu == 300 * 100 * 6
+    assert n_ins == result["frames"]["ins_received"]
+    assert n == result["frames"]["recorded"]
+    assert result["frames"]["imu_samples_lost"] == 0 and result["frames"]["crc_errors"] == 0
+
+
+def test_no_progress_bar_without_a_tty(paper_run):
+    _, p = paper_run
+    assert "sample/s" not in p.stderr and "\r" not in p.stderr and "it/s" not in p.stderr
+
+
+def test_progress_bar_on_a_tty(tmp_path):
+    # a pseudo-terminal as stdout/stderr: tqdm shows up once the run lasts longer than its 2 s delay
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.execv(IMU_BENCH, [IMU_BENCH, "run", "paper-fig6-8", "--out", str(tmp_path / "r"), "--no-plot"])
+    chunks = []
+    while True:
+        try:
+            data = os.read(fd, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.waitpid(pid, 0)
+    text = b"".join(chunks).decode(errors="replace")
+    assert "sample" in text and "%" in text, text[-2000:]
+
+
+def test_bad_scenario_exit_2_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[site]\nlatitude_deg = 36.0\n[imu.accel]\nwarmup_us = [30.0, 30.0, 0.0]\n')
+    p = subprocess.run([IMU_BENCH, "run", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "warmup_us" in lines[0] and "warmup_ug" in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
