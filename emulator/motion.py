@@ -1,0 +1,119 @@
+"""Truth kinematics of the IMU's base: stationary, optionally swaying and vibrating.
+
+:class:`BaseMotion` gives, for sample indices k (sample k covers ``[(k-1) dt, k dt]``):
+
+- the truth attitude at ``t = k dt`` (Euler angles, physics brief section 2), and
+- the exact integrals over each sample interval of the body's inertial rate ``omega_ib_b``
+  (the angle increment a perfect gyro triad senses) and specific force ``f_ib_b`` (the velocity
+  increment a perfect accelerometer triad senses).
+
+At rest both integrands are constant (``C_b_n.T @ omega_ie_n`` and ``C_b_n.T @ [0, 0, g]``), so
+the integrals are ``value * dt`` exactly. Linear vibration along the body axes,
+``V sin(w t)``, integrates in closed form, ``(V/w) (cos w t0 - cos w t1)``, written as
+``(2V/w) sin(w t_mid) sin(w dt/2)`` so that nothing cancels. Angular sway
+(``euler(t) = euler0 + A sin(w t)``) makes the integrands products of sines of sines, which have
+no elementary antiderivative (Bessel series); they are integrated with 4-point Gauss-Legendre
+quadrature per interval. Its error is ``h^9 (4!)^4 / (9 (8!)^3) max|f^(8)|``, i.e. relative
+``5.6e-10 (w h)^8``; with ``f <= rate/8`` (``w h <= pi/4``, enforced by the config) that is below
+1e-10 of the increment, far under one count. The quadrature keeps the second-order (coning)
+part of the body rate, whose mean does not vanish: a swaying base makes integrated gyro
+output drift along the cone axis even though the attitude is periodic, as a real one does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emulator import earth
+from emulator.config import ImuConfig
+from emulator.rotation import dcm_from_euler, omega_nb_b_from_euler_rates
+
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
+
+
+class BaseMotion:
+    """Truth for one :class:`~emulator.config.ImuConfig` (its position, attitude, disturbance)."""
+
+    def __init__(self, config: ImuConfig) -> None:
+        self.dt = config.dt_s
+        self.euler0 = np.array([config.roll_rad, config.pitch_rad, config.heading_rad])
+        self.omega_ie_n = earth.omega_ie_n(config.latitude_rad)
+        self.g_n = earth.gravity_n(config.latitude_rad, config.height_m)
+        C0 = dcm_from_euler(*self.euler0)
+        self.omega_ib_b_rest = C0.T @ self.omega_ie_n
+        self.f_ib_b_rest = C0.T @ self.g_n
+        dist = config.disturbance
+        self.sway_amp = np.array(dist.sway_rph_amplitude_rad)
+        self.sway_w = 2 * np.pi * np.array(dist.sway_rph_frequency_hz)
+        self.vib_amp = np.array(dist.vibration_amplitude_mps2)
+        self.vib_w = 2 * np.pi * np.array(dist.vibration_frequency_hz)
+        self.has_sway = dist.has_sway
+        self.has_vibration = dist.has_vibration
+
+    @property
+    def stationary(self) -> bool:
+        return not (self.has_sway or self.has_vibration)
+
+    # -- attitude -------------------------------------------------------------------------------
+
+    def euler(self, t: np.ndarray) -> np.ndarray:
+        """Truth (roll, pitch, heading) at times ``t`` (s since power-on), shape (n, 3); unwrapped."""
+        t = np.asarray(t, dtype=float)
+        if not self.has_sway:
+            return np.broadcast_to(self.euler0, t.shape + (3,)).copy()
+        return self.euler0 + self.sway_amp * np.sin(np.multiply.outer(t, self.sway_w))
+
+    def euler_rates(self, t: np.ndarray) -> np.ndarray:
+        """Time derivative of :meth:`euler`, rad/s, shape (n, 3)."""
+        t = np.asarray(t, dtype=float)
+        return self.sway_amp * self.sway_w * np.cos(np.multiply.outer(t, self.sway_w))
+
+    def omega_ib_b(self, t: np.ndarray) -> np.ndarray:
+        """Instantaneous ``omega_ib_b`` at times t, (n, 3) rad/s."""
+        t = np.asarray(t, dtype=float)
+        if not self.has_sway:
+            return np.broadcast_to(self.omega_ib_b_rest, t.shape + (3,)).copy()
+        e = self.euler(t)
+        r = self.euler_rates(t)
+        C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
+        w_nb = omega_nb_b_from_euler_rates(e[..., 0], e[..., 1], r[..., 0], r[..., 1], r[..., 2])
+        return w_nb + np.einsum("...ji,j->...i", C, self.omega_ie_n)
+
+    def f_ib_b(self, t: np.ndarray) -> np.ndarray:
+        """Instantaneous ``f_ib_b`` at times t, (n, 3) m/s^2."""
+        t = np.asarray(t, dtype=float)
+        if self.has_sway:
+            e = self.euler(t)
+            C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
+            f = np.einsum("...ji,j->...i", C, self.g_n)
+        else:
+            f = np.broadcast_to(self.f_ib_b_rest, t.shape + (3,)).copy()
+        if self.has_vibration:
+            f = f + self.vib_amp * np.sin(np.multiply.outer(t, self.vib_w))
+        return f
+
+    # -- interval integrals ---------------------------------------------------------------------
+
+    def increments(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(dtheta, dv)``: integrals of ``omega_ib_b`` (rad) and ``f_ib_b`` (m/s) over each
+        sample interval ``[(k-1) dt, k dt]``, both (n, 3). At rest these are broadcast views of
+        one row; callers must not write into them."""
+        k = np.asarray(k, dtype=np.int64)
+        n = k.shape[0]
+        dt = self.dt
+        if not self.has_sway:
+            dtheta = np.broadcast_to(self.omega_ib_b_rest * dt, (n, 3))
+            dv = np.broadcast_to(self.f_ib_b_rest * dt, (n, 3))
+        else:
+            t_mid = (k - 0.5) * dt
+            t_nodes = t_mid[:, None] + (0.5 * dt) * _GL_NODES[None, :]  # (n, 4)
+            w = (0.5 * dt) * _GL_WEIGHTS
+            dtheta = np.einsum("nqi,q->ni", self.omega_ib_b(t_nodes), w)
+            e = self.euler(t_nodes)
+            C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
+            dv = np.einsum("nqi,q->ni", np.einsum("...ji,j->...i", C, self.g_n), w)
+        if self.has_vibration:
+            t_mid = (k - 0.5) * dt
+            arg = np.multiply.outer(t_mid, self.vib_w)
+            dv = dv + (2.0 * self.vib_amp / self.vib_w) * np.sin(arg) * np.sin(0.5 * self.vib_w * dt)
+        return dtheta, dv
