@@ -1,0 +1,1379 @@
+"""Real SocketCAN on any Linux machine: native vcan where the kernel has it, else user-mode Linux.
+
+Two providers, one API:
+
+- **native**: the host kernel has ``vcan`` (or ``modprobe vcan`` gives it). The channels are
+  created with ``ip link add dev vcan0 type vcan``, given the CAN FD MTU (72) and a transmit
+  queue of 1000 frames, and brought up; commands run on the host.
+- **uml**: the host kernel has no CAN (``ip link add ... type vcan`` answers "Unknown device
+  type"), but Debian's ``user-mode-linux`` package ships a Linux kernel that runs as an ordinary
+  process, with ``can.ko`` .. ``vcan.ko`` as modules. One guest is booted with the host file
+  system as its root (hostfs), loads the CAN modules, creates the channels and runs a small
+  command server (``python -m bench.socketcan guest-server``) that watches a spool directory on
+  the shared file system; commands run *inside the guest*, concurrently if wanted, with their
+  exit status, stdout and stderr written back to files the host reads. Paths are the same on
+  both sides, so the host's venv, source tree and ``/tmp`` work unchanged inside the guest.
+
+Library calls::
+
+    status = detect()                       # ProviderStatus(kind="native"|"uml"|"none", reason)
+    with SocketCANSession(("vcan0", "vcan1")) as s:       # boots one guest if needed
+        h = s.spawn(["candump", "-L", "vcan0"])            # background, in the guest
+        r = s.run(["cansend", "vcan0", "123#00"], timeout_s=10)   # CompletedProcess
+        h.interrupt(); h.wait(5)
+    exec_command(["python", "-c", "..."], timeout_s=30)    # one-off: channels up, run, down
+
+Debian's user-mode Linux 6.1 cannot restore the FPU state of hosts whose XSAVE area is larger
+than its fixed buffer (CPUs with AMX): every guest process dies with "ptrace set fp regs
+failed, errno = 14". The kernel is then run with a tiny ``LD_PRELOAD`` shim (C source below,
+compiled with the host's C compiler) that completes the short XSTATE regset with the host's
+own bytes; it changes nothing where the sizes already agree.
+
+Nothing here reads configuration: the command-line front end is ``bench/cmd_vcan.py``, the
+pytest fixtures are in ``bench/pytest_plugin.py``. Top-level imports are stdlib only, because
+the guest runs this module as its command server before anything else is importable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import errno as errno_mod
+import hashlib
+import json
+import math
+import os
+import secrets
+import select
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+from bench.errors import SocketCANUnavailable
+
+DEFAULT_CHANNELS = ("vcan0", "vcan1")
+CANFD_MTU = 72  # struct canfd_frame: a CAN FD capable interface
+TXQUEUELEN = 1000  # frames; the vcan default (10 on old kernels) drops bursts
+UML_PACKAGES = ("user-mode-linux", "kmod", "can-utils")
+SHIM_PACKAGES = ("gcc", "libc6-dev")
+UML_BINARY_NAMES = ("linux.uml", "vmlinux")
+UML_MODULES_ROOT = Path("/usr/lib/uml/modules")
+CAN_MODULES = ("can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan")  # in load order
+ARPHRD_CAN = 280
+DEFAULT_MEM_MB = 1024
+# Socket buffers inside the guest: a CAN frame costs about 1 KiB of socket memory (skb truesize),
+# so the default 208 KiB holds ~200 frames, i.e. 0.14 s of the classic layout at 100 Hz. 4 MiB
+# holds ~4000 frames: a receiver that is descheduled for a second loses nothing.
+DEFAULT_RMEM_BYTES = 4 * 1024 * 1024
+DEFAULT_BOOT_TIMEOUT_S = 90.0
+IFNAMSIZ = 16
+_PROBE_IFACE = "imbprobe0"
+
+Runner = Callable[[Sequence[str]], subprocess.CompletedProcess]
+
+
+def run_host(argv: Sequence[str], *, timeout_s: float = 120.0, env: Mapping[str, str] | None = None
+             ) -> subprocess.CompletedProcess:
+    """Run a host command, capturing text output; a missing program gives status 127, not an exception."""
+    try:
+        return subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout_s,
+                              env=None if env is None else dict(env), stdin=subprocess.DEVNULL)
+    except FileNotFoundError as err:
+        return subprocess.CompletedProcess(list(argv), 127, "", f"{argv[0]}: {err.strerror}")
+    except subprocess.TimeoutExpired:
+        return subprocess.CompletedProcess(list(argv), 124, "", f"{argv[0]}: timed out after {timeout_s} s")
+
+
+def _first_line(text: str) -> str:
+    for line in (text or "").splitlines():
+        if line.strip():
+            return line.strip()
+    return ""
+
+
+# ============================================================================= host facts
+@dataclasses.dataclass
+class HostEnv:
+    """What the provider may ask of the host; tests pass a fake."""
+
+    run: Runner = run_host
+    which: Callable[[str], str | None] = shutil.which
+    is_root: bool = False
+    is_linux: bool = True
+    is_debian: bool = False
+    sys_class_net: Path = Path("/sys/class/net")
+    uml_modules_root: Path = UML_MODULES_ROOT
+
+    @classmethod
+    def current(cls) -> "HostEnv":
+        return cls(is_root=hasattr(os, "geteuid") and os.geteuid() == 0,
+                   is_linux=sys.platform.startswith("linux"),
+                   is_debian=Path("/etc/debian_version").exists() and shutil.which("apt-get") is not None)
+
+
+@dataclasses.dataclass(frozen=True)
+class UmlKernel:
+    """A user-mode Linux kernel and the CAN modules built for it."""
+
+    binary: Path
+    version: str
+    modules_dir: Path
+    modules: tuple[Path, ...]  # CAN_MODULES, in load order
+
+
+@dataclasses.dataclass(frozen=True)
+class ProviderStatus:
+    """Which SocketCAN provider this machine can have, and why."""
+
+    kind: str  # "native" | "uml" | "none"
+    reason: str
+    uml: UmlKernel | None = None
+    install: tuple[str, ...] = ()  # Debian packages to install (as root) before the UML path works
+
+    def __str__(self) -> str:
+        return f"{self.kind}: {self.reason}"
+
+
+def valid_channel_name(name: str) -> bool:
+    return 0 < len(name) < IFNAMSIZ and all(c.isalnum() or c in "-_." for c in name) and name not in (".", "..")
+
+
+def _check_channels(channels: Sequence[str]) -> tuple[str, ...]:
+    chans = tuple(channels)
+    if not chans:
+        raise SocketCANUnavailable("channels must name at least one interface, got none")
+    for ch in chans:
+        if not isinstance(ch, str) or not valid_channel_name(ch):
+            raise SocketCANUnavailable(f"channel name must be 1..15 characters [A-Za-z0-9._-], got {ch!r}")
+    if len(set(chans)) != len(chans):
+        raise SocketCANUnavailable(f"channels must be distinct, got {list(chans)}")
+    return chans
+
+
+# ============================================================================= native vcan
+def link_info(name: str, host: HostEnv) -> dict | None:
+    """``ip -details -json link show`` of one interface, or None if there is no such interface."""
+    if not (host.sys_class_net / name).exists():
+        return None
+    r = host.run(["ip", "-details", "-json", "link", "show", "dev", name])
+    if r.returncode != 0:
+        return None
+    try:
+        info = json.loads(r.stdout)[0]
+    except (ValueError, IndexError, KeyError) as err:
+        raise SocketCANUnavailable(f"ip -json link show dev {name}: unreadable output ({err})") from err
+    return info
+
+
+def link_kind(info: Mapping) -> str | None:
+    return (info.get("linkinfo") or {}).get("info_kind")
+
+
+def _link_ready(info: Mapping) -> bool:
+    return "UP" in (info.get("flags") or ()) and info.get("mtu") == CANFD_MTU
+
+
+def probe_native(host: HostEnv, channels: Sequence[str] = DEFAULT_CHANNELS) -> tuple[bool, str]:
+    """Whether native vcan channels can be had here, and why (may ``modprobe vcan``)."""
+    if not host.is_linux:
+        return False, f"SocketCAN needs Linux, this is {sys.platform}"
+    if host.which("ip") is None:
+        return False, "no 'ip' command (install iproute2)"
+    infos = {ch: link_info(ch, host) for ch in channels}
+    if all(i is not None and link_kind(i) == "vcan" for i in infos.values()):
+        return True, f"{', '.join(channels)} exist as vcan interfaces"
+    add = ["ip", "link", "add", "dev", _PROBE_IFACE, "type", "vcan"]
+    r = host.run(add)
+    if r.returncode != 0:
+        first = _first_line(r.stderr) or f"exit status {r.returncode}"
+        if not host.is_root:
+            return False, f"'ip link add ... type vcan' failed ({first}); creating vcan needs root"
+        m = host.run(["modprobe", "vcan"]) if host.which("modprobe") else None
+        if m is None:
+            return False, f"the kernel has no vcan ('ip link add ... type vcan': {first}) and no modprobe"
+        if m.returncode != 0:
+            return False, (f"the kernel has no vcan ('ip link add ... type vcan': {first}; "
+                           f"'modprobe vcan': {_first_line(m.stderr) or m.returncode})")
+        r = host.run(add)
+        if r.returncode != 0:
+            return False, f"'modprobe vcan' worked but 'ip link add ... type vcan' failed: {_first_line(r.stderr)}"
+        host.run(["ip", "link", "delete", "dev", _PROBE_IFACE])
+        return True, "the kernel has vcan (loaded with 'modprobe vcan')"
+    host.run(["ip", "link", "delete", "dev", _PROBE_IFACE])
+    return True, "the kernel has vcan ('ip link add ... type vcan' works)"
+
+
+def native_up(channels: Sequence[str] = DEFAULT_CHANNELS, *, host: HostEnv | None = None) -> list[str]:
+    """Create (where missing) and bring up vcan channels with MTU 72 and txqueuelen 1000.
+
+    Returns the channels this call created (the ones :func:`native_down` may delete later).
+    Existing non-vcan interfaces of the same name are refused, never reconfigured.
+    """
+    host = host or HostEnv.current()
+    created: list[str] = []
+    for ch in _check_channels(channels):
+        info = link_info(ch, host)
+        if info is not None and link_kind(info) != "vcan":
+            raise SocketCANUnavailable(f"{ch} exists but is a {link_kind(info) or 'non-vcan'} interface; "
+                                       "refusing to reconfigure it")
+        if info is not None and _link_ready(info):
+            continue
+        if info is None:
+            r = host.run(["ip", "link", "add", "dev", ch, "type", "vcan"])
+            if r.returncode != 0 and host.is_root and host.which("modprobe"):
+                host.run(["modprobe", "vcan"])
+                r = host.run(["ip", "link", "add", "dev", ch, "type", "vcan"])
+            if r.returncode != 0:
+                raise SocketCANUnavailable(f"ip link add dev {ch} type vcan: "
+                                           f"{_first_line(r.stderr) or f'exit status {r.returncode}'}")
+            created.append(ch)
+        for args in (["mtu", str(CANFD_MTU)], ["txqueuelen", str(TXQUEUELEN)], ["up"]):
+            r = host.run(["ip", "link", "set", "dev", ch, *args])
+            if r.returncode != 0:
+                raise SocketCANUnavailable(f"ip link set dev {ch} {' '.join(args)}: "
+                                           f"{_first_line(r.stderr) or f'exit status {r.returncode}'}")
+    return created
+
+
+def native_down(channels: Sequence[str] = DEFAULT_CHANNELS, *, host: HostEnv | None = None) -> list[str]:
+    """Delete the named vcan channels (absent ones are skipped; other kinds are refused)."""
+    host = host or HostEnv.current()
+    deleted = []
+    for ch in _check_channels(channels):
+        info = link_info(ch, host)
+        if info is None:
+            continue
+        if link_kind(info) != "vcan":
+            raise SocketCANUnavailable(f"refusing to delete {ch}: a {link_kind(info) or 'non-vcan'} interface")
+        r = host.run(["ip", "link", "delete", "dev", ch])
+        if r.returncode != 0:
+            raise SocketCANUnavailable(f"ip link delete dev {ch}: {_first_line(r.stderr) or r.returncode}")
+        deleted.append(ch)
+    return deleted
+
+
+# ============================================================================= user-mode Linux
+def _modules_from_dep(modules_dir: Path) -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    dep = modules_dir / "modules.dep"
+    if dep.exists():
+        rels = [line.split(":", 1)[0] for line in dep.read_text().splitlines() if ":" in line]
+    else:
+        rels = [str(p.relative_to(modules_dir)) for p in modules_dir.rglob("*.ko*")]
+    for rel in rels:
+        base = Path(rel).name
+        for suffix in (".ko", ".ko.xz", ".ko.zst", ".ko.gz"):
+            if base.endswith(suffix):
+                found.setdefault(base[: -len(suffix)].replace("_", "-"), modules_dir / rel)
+    return found
+
+
+def find_uml(host: HostEnv) -> tuple[UmlKernel | None, str]:
+    """The UML kernel and its CAN modules, or None and what is missing."""
+    binary = None
+    for name in UML_BINARY_NAMES:
+        path = host.which(name)
+        if path:
+            binary = Path(path)
+            break
+    if binary is None:
+        return None, "no user-mode Linux kernel (linux.uml) on PATH"
+    r = host.run([str(binary), "--version"])
+    version = _first_line(r.stdout)
+    if r.returncode != 0 or not version:
+        return None, f"{binary} --version failed: {_first_line(r.stderr) or r.returncode}"
+    modules_dir = host.uml_modules_root / version
+    if not modules_dir.is_dir():
+        return None, f"no modules for user-mode Linux {version} in {host.uml_modules_root}"
+    available = _modules_from_dep(modules_dir)
+    missing = [m for m in CAN_MODULES if m not in available]
+    if missing:
+        return None, f"user-mode Linux {version} lacks CAN modules: {', '.join(missing)}"
+    return UmlKernel(binary=binary, version=version, modules_dir=modules_dir,
+                     modules=tuple(available[m] for m in CAN_MODULES)), f"user-mode Linux {version} ({binary})"
+
+
+def detect(channels: Sequence[str] = DEFAULT_CHANNELS, *, host: HostEnv | None = None) -> ProviderStatus:
+    """Which SocketCAN provider this machine can have, with the reason (never boots a guest)."""
+    host = host or HostEnv.current()
+    ok, why_native = probe_native(host, _check_channels(channels))
+    if ok:
+        return ProviderStatus("native", why_native)
+    if not host.is_linux:
+        return ProviderStatus("none", why_native)
+    kernel, why_uml = find_uml(host)
+    tools_missing = [t for t in ("insmod", "ip") if host.which(t) is None]
+    if kernel is not None and not tools_missing:
+        extra = "" if host.which("candump") else "; can-utils is not installed (candump, cangen, canplayer)"
+        return ProviderStatus("uml", f"{why_native}; using {why_uml} with vcan.ko{extra}", uml=kernel)
+    missing_pkgs = tuple(p for p, need in (("user-mode-linux", kernel is None), ("kmod", "insmod" in tools_missing),
+                                            ("iproute2", "ip" in tools_missing),
+                                            ("can-utils", host.which("candump") is None)) if need)
+    what = why_uml if kernel is None else f"missing {', '.join(tools_missing)}"
+    if host.is_root and host.is_debian:
+        return ProviderStatus("uml", f"{why_native}; {what}: will apt-get install {' '.join(missing_pkgs)}",
+                              uml=kernel, install=missing_pkgs)
+    return ProviderStatus("none", f"{why_native}; {what} (as root on Debian: apt-get install -y "
+                                  f"{' '.join(missing_pkgs)})")
+
+
+def apt_install(packages: Sequence[str], host: HostEnv, *, timeout_s: float = 900.0) -> None:
+    """``apt-get install -y`` (after ``apt-get update`` if the first attempt fails); root on Debian only."""
+    if not (host.is_root and host.is_debian):
+        raise SocketCANUnavailable(f"cannot install {' '.join(packages)}: needs root on Debian "
+                                   f"(root={host.is_root}, debian={host.is_debian})")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    install = ["apt-get", "install", "-y", "--no-install-recommends", *packages]
+    r = run_host(install, timeout_s=timeout_s, env=env) if host.run is run_host else host.run(install)
+    if r.returncode != 0:
+        u = run_host(["apt-get", "update"], timeout_s=timeout_s, env=env) if host.run is run_host \
+            else host.run(["apt-get", "update"])
+        if u.returncode != 0:
+            raise SocketCANUnavailable(f"apt-get update failed: {_first_line(u.stderr) or u.returncode}")
+        r = run_host(install, timeout_s=timeout_s, env=env) if host.run is run_host else host.run(install)
+    if r.returncode != 0:
+        raise SocketCANUnavailable(f"apt-get install {' '.join(packages)} failed: "
+                                   f"{_first_line(r.stderr) or r.returncode}")
+
+
+# ----------------------------------------------------------------------------- the XSTATE shim
+XSTATE_SHIM_C = r"""
+/* imu-can-bench: let user-mode Linux 6.1 restore FPU state on hosts with a large XSAVE area.
+ * UML reads and writes the NT_X86_XSTATE regset with a fixed-size buffer. The host kernel
+ * truncates a short GETREGSET but refuses a short SETREGSET with EFAULT (it wants the whole
+ * user XSAVE area), so on CPUs with AMX every guest process dies ("ptrace set fp regs failed,
+ * errno = 14"). This wrapper keeps the full area per traced pid: GETREGSET fetches it whole and
+ * hands UML its prefix; SETREGSET writes UML's prefix over the cached area and sets it whole.
+ * Between UML's GET and SET the traced process is stopped, so the cached tail is its own state.
+ * Where UML's buffer is already large enough, calls pass straight through. */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <string.h>
+#include <sys/ptrace.h>
+#include <sys/types.h>
+#include <sys/uio.h>
+
+#ifndef NT_X86_XSTATE
+#define NT_X86_XSTATE 0x202
+#endif
+#define SLOTS 128
+#define AREA 32768
+
+typedef long (*ptrace_fn)(int, pid_t, void *, void *);
+struct slot { pid_t pid; size_t len; unsigned char area[AREA] __attribute__((aligned(64))); };
+static struct slot slots[SLOTS];
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static ptrace_fn real_ptrace;
+
+static long get_whole(pid_t pid, void *addr, struct slot *s)
+{
+    struct iovec iov = { s->area, AREA };
+    long r = real_ptrace(PTRACE_GETREGSET, pid, addr, &iov);
+    if (r == -1) { s->pid = 0; return -1; }
+    s->pid = pid;
+    s->len = iov.iov_len;
+    return r;
+}
+
+long ptrace(enum __ptrace_request request, ...)
+{
+    va_list ap;
+    va_start(ap, request);
+    pid_t pid = va_arg(ap, pid_t);
+    void *addr = va_arg(ap, void *);
+    void *data = va_arg(ap, void *);
+    va_end(ap);
+    if (!real_ptrace)
+        real_ptrace = (ptrace_fn)dlsym(RTLD_NEXT, "ptrace");
+    if ((request != PTRACE_GETREGSET && request != PTRACE_SETREGSET)
+        || (unsigned long)addr != NT_X86_XSTATE || data == NULL)
+        return real_ptrace(request, pid, addr, data);
+    struct iovec *uiov = data;
+    long r;
+    pthread_mutex_lock(&lock);
+    struct slot *s = &slots[(unsigned)pid % SLOTS];
+    if (request == PTRACE_GETREGSET) {
+        r = get_whole(pid, addr, s);
+        if (r != -1) {
+            size_t n = uiov->iov_len < s->len ? uiov->iov_len : s->len;
+            memcpy(uiov->iov_base, s->area, n);
+            uiov->iov_len = n;
+        }
+    } else if (s->pid != pid && get_whole(pid, addr, s) == -1) {
+        r = -1;
+    } else if (uiov->iov_len >= s->len) {
+        r = real_ptrace(request, pid, addr, data);
+        s->pid = 0;
+    } else {
+        struct iovec iov = { s->area, s->len };
+        memcpy(s->area, uiov->iov_base, uiov->iov_len);
+        r = real_ptrace(PTRACE_SETREGSET, pid, addr, &iov);
+        if (r == -1)
+            s->pid = 0;
+    }
+    pthread_mutex_unlock(&lock);
+    return r;
+}
+"""
+
+
+def build_xstate_shim(dest_dir: Path, host: HostEnv) -> Path | None:
+    """Compile the XSTATE shim into ``dest_dir``; None when there is no C compiler."""
+    cc = host.which("cc") or host.which("gcc")
+    if cc is None:
+        return None
+    digest = hashlib.sha256(XSTATE_SHIM_C.encode()).hexdigest()[:12]
+    so = dest_dir / f"uml-xstate-{digest}.so"
+    if so.exists():
+        return so
+    src = dest_dir / f"uml-xstate-{digest}.c"
+    src.write_text(XSTATE_SHIM_C)
+    r = host.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(src), "-ldl", "-lpthread"])
+    if r.returncode != 0:
+        raise SocketCANUnavailable(f"cannot build the user-mode Linux XSTATE shim with {cc}: "
+                                   f"{_first_line(r.stderr) or r.returncode}")
+    return so
+
+
+_XSTATE_FAILURE = "ptrace set fp regs failed"
+
+_INIT_SH = """#!/bin/sh
+# imu-can-bench: init of a user-mode Linux guest (written by bench/socketcan.py)
+PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
+export PATH
+SPOOL={spool}
+off() {{ sync; halt -f 2>/dev/null || poweroff -f 2>/dev/null || echo o > /proc/sysrq-trigger; sleep 60; }}
+fail() {{ echo "$*" > "$SPOOL/init-failed.tmp"; mv "$SPOOL/init-failed.tmp" "$SPOOL/init-failed"; off; }}
+mount -t proc proc /proc || fail "mount -t proc failed"
+mount -t sysfs sysfs /sys || fail "mount -t sysfs failed"
+mkdir -p /dev/shm /dev/pts
+mount -t tmpfs -o mode=1777 tmpfs /dev/shm || fail "mount tmpfs on /dev/shm failed"
+mount -t devpts devpts /dev/pts 2>/dev/null
+mount -t tmpfs -o mode=755 tmpfs /run || fail "mount tmpfs on /run failed"
+cd / || fail "cd / failed"
+PYTHONPATH={pythonpath} {python} -m bench.socketcan guest-server --spool "$SPOOL" \\
+    > "$SPOOL/server.out" 2>&1 || fail "guest server exited with status $?: $(tail -n 1 "$SPOOL/server.out")"
+off
+"""
+
+
+def _sh_quote(s: str) -> str:
+    return "'" + s.replace("'", "'\"'\"'") + "'"
+
+
+def _atomic_write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "w") as f:
+        json.dump(obj, f)
+        f.flush()
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a zombie of ours counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def guest_environment(env: Mapping[str, str] | None, python: str) -> dict[str, str]:
+    """The environment of a guest command: ``env`` (default: this process's, as subprocess does),
+    with the interpreter's directory and the sbin directories on PATH."""
+    out = dict(os.environ if env is None else env)
+    path = [p for p in out.get("PATH", "").split(os.pathsep) if p]
+    head = [str(Path(python).parent)]
+    tail = [d for d in ("/usr/local/sbin", "/usr/local/bin", "/usr/sbin", "/usr/bin", "/sbin", "/bin") if d not in path]
+    out["PATH"] = os.pathsep.join([h for h in head if h not in path] + path + tail)
+    out.setdefault("HOME", "/root")
+    return out
+
+
+class UmlGuest:
+    """One booted user-mode Linux guest with its command server; see the module docstring."""
+
+    def __init__(self, kernel: UmlKernel, channels: Sequence[str], work_dir: Path, *, python: str,
+                 mem_mb: int = DEFAULT_MEM_MB, rmem_bytes: int = DEFAULT_RMEM_BYTES, shim: Path | None = None):
+        if not 128 <= mem_mb <= 65536:
+            raise SocketCANUnavailable(f"uml mem_mb must be in 128..65536, got {mem_mb}")
+        if not 65536 <= rmem_bytes <= 1 << 30:
+            raise SocketCANUnavailable(f"uml rmem_bytes must be in 65536..{1 << 30}, got {rmem_bytes}")
+        self.kernel = kernel
+        self.channels = _check_channels(channels)
+        self.work_dir = Path(work_dir)
+        self.spool = self.work_dir / "spool"
+        self.python = python
+        self.mem_mb = mem_mb
+        self.rmem_bytes = rmem_bytes
+        self.shim = shim
+        self.console = self.work_dir / "console.log"
+        self.proc: subprocess.Popen | None = None
+        self.pid: int | None = None
+        self.boot_time_s: float | None = None
+        self.info: dict = {}
+
+    # -- boot / attach / shutdown
+    def boot(self, timeout_s: float = DEFAULT_BOOT_TIMEOUT_S, *, detach: bool = False) -> float:
+        """Boot and wait for the command server; returns the boot time in seconds."""
+        for d in ("cmd", "sig", "run"):
+            (self.spool / d).mkdir(parents=True, exist_ok=True)
+        _atomic_write_json(self.spool / "config.json", {
+            "channels": list(self.channels), "modules": [str(m) for m in self.kernel.modules],
+            "rmem_bytes": self.rmem_bytes, "mtu": CANFD_MTU, "txqueuelen": TXQUEUELEN})
+        init = self.work_dir / "init.sh"
+        pkg_root = str(Path(__file__).resolve().parents[1])
+        init.write_text(_INIT_SH.format(spool=_sh_quote(str(self.spool)), python=_sh_quote(self.python),
+                                        pythonpath=_sh_quote(pkg_root)))
+        init.chmod(0o755)
+        umid = f"imubench{os.getpid()}{secrets.token_hex(3)}"
+        argv = [str(self.kernel.binary), f"mem={self.mem_mb}M", "root=/dev/root", "rootfstype=hostfs",
+                "rootflags=/", "rw", f"init={init}", "con=null", "con0=fd:0,fd:1", f"umid={umid}",
+                f"uml_dir={self.work_dir}"]
+        env = {k: v for k, v in os.environ.items() if k not in ("TMPDIR", "TMP", "TEMP", "LD_PRELOAD")}
+        if self.shim is not None:
+            env["LD_PRELOAD"] = str(self.shim)
+        t0 = time.monotonic()
+        with open(self.console, "wb") as console:
+            self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=console, stderr=subprocess.STDOUT,
+                                         env=env, start_new_session=True, close_fds=True)
+        self.pid = self.proc.pid
+        deadline = t0 + timeout_s
+        while True:
+            ready = _read_json(self.spool / "ready.json")
+            if ready is not None:
+                break
+            failed = self.spool / "init-failed"
+            if failed.exists() or self.proc.poll() is not None or time.monotonic() > deadline:
+                why = self._boot_failure(failed, timeout_s)
+                self.kill()
+                raise SocketCANUnavailable(why)
+            time.sleep(0.02)
+        self.boot_time_s = time.monotonic() - t0
+        self.info = ready
+        _atomic_write_json(self.work_dir / "state.json", {
+            "uml_pid": self.pid, "binary": str(self.kernel.binary), "version": self.kernel.version,
+            "channels": list(self.channels), "python": self.python, "boot_time_s": self.boot_time_s,
+            "started": time.time()})
+        if detach:
+            self.proc = None  # leave it running after this process exits
+        return self.boot_time_s
+
+    def _boot_failure(self, failed: Path, timeout_s: float) -> str:
+        if failed.exists():
+            return f"user-mode Linux guest setup failed: {_first_line(failed.read_text())} (log: {self.console})"
+        text = self.console.read_text(errors="replace") if self.console.exists() else ""
+        if _XSTATE_FAILURE in text:
+            return _XSTATE_FAILURE
+        for needle in ("Kernel panic", "not syncing", "Failed to", "error", "Error"):
+            for line in reversed(text.splitlines()):
+                if needle in line:
+                    return f"user-mode Linux guest did not start: {line.strip()} (log: {self.console})"
+        if self.proc is not None and self.proc.poll() is not None:
+            return (f"user-mode Linux exited with status {self.proc.returncode} before its command server "
+                    f"started (log: {self.console})")
+        return f"user-mode Linux guest not ready after {timeout_s} s (log: {self.console})"
+
+    @classmethod
+    def attach(cls, work_dir: Path, kernel: UmlKernel | None = None) -> "UmlGuest":
+        """A handle on a guest booted earlier (by another process) in ``work_dir``."""
+        work_dir = Path(work_dir)
+        state = _read_json(work_dir / "state.json")
+        if state is None:
+            raise SocketCANUnavailable(f"no user-mode Linux guest in {work_dir} (run 'imu-bench vcan up' first)")
+        if kernel is None:
+            kernel = UmlKernel(binary=Path(state["binary"]), version=state["version"], modules_dir=Path(),
+                               modules=())
+        g = cls(kernel, state["channels"], work_dir, python=state["python"])
+        g.pid = int(state["uml_pid"])
+        g.boot_time_s = state.get("boot_time_s")
+        g.info = _read_json(g.spool / "ready.json") or {}
+        if not g.alive() or (g.spool / "stopped").exists():
+            raise SocketCANUnavailable(f"the user-mode Linux guest in {work_dir} (pid {g.pid}) is not running")
+        return g
+
+    def alive(self) -> bool:
+        if self.proc is not None:
+            return self.proc.poll() is None
+        return self.pid is not None and _pid_alive(self.pid)
+
+    def shutdown(self, timeout_s: float = 20.0) -> None:
+        """Stop the command server (its commands get SIGTERM, then SIGKILL) and halt the guest."""
+        if self.pid is None:
+            return
+        if self.alive():
+            try:
+                (self.spool / "shutdown").touch()
+            except OSError:
+                pass
+            deadline = time.monotonic() + timeout_s
+            while self.alive() and time.monotonic() < deadline:
+                time.sleep(0.02)
+        self.kill()
+
+    def kill(self) -> None:
+        """Kill the UML kernel and its host processes (one process group, ours)."""
+        if self.pid is None:
+            return
+        if self.alive():
+            try:
+                os.killpg(self.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        if self.proc is not None:
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
+        self.pid = None if not self.alive() else self.pid
+
+    # -- commands
+    def submit(self, cmd: Sequence[str], *, env: Mapping[str, str] | None, cwd: str | os.PathLike | None,
+               start_timeout_s: float = 30.0) -> "GuestHandle":
+        argv = [os.fspath(a) for a in cmd]
+        if not argv:
+            raise ValueError("command must not be empty")
+        if not self.alive():
+            raise SocketCANUnavailable(f"the user-mode Linux guest is not running (log: {self.console})")
+        cmd_id = f"{os.getpid()}-{time.monotonic_ns()}-{secrets.token_hex(3)}"
+        run_dir = self.spool / "run" / cmd_id
+        run_dir.mkdir(parents=True)
+        _atomic_write_json(self.spool / "cmd" / f"{cmd_id}.json", {
+            "argv": argv, "env": guest_environment(env, self.python),
+            "cwd": os.fspath(cwd) if cwd is not None else os.getcwd()})
+        deadline = time.monotonic() + start_timeout_s
+        while True:
+            started = _read_json(run_dir / "started.json")
+            if started is not None:
+                break
+            if not self.alive():
+                raise SocketCANUnavailable(f"the user-mode Linux guest died before starting {argv[0]} "
+                                           f"(log: {self.console})")
+            if time.monotonic() > deadline:
+                raise SocketCANUnavailable(f"the guest's command server did not start {argv[0]} within "
+                                           f"{start_timeout_s} s (log: {self.spool / 'server.out'})")
+            time.sleep(0.005)
+        if "error" in started:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            raise OSError(started.get("errno", 0), f"{started['error']} (inside the user-mode Linux guest)",
+                          argv[0])
+        return GuestHandle(self, cmd_id, argv, run_dir, int(started["pid"]))
+
+
+# ============================================================================= command handles
+class CommandHandle:
+    """A command started in the background by a session (on the host or inside the guest).
+
+    ``wait(timeout_s)`` raises :class:`subprocess.TimeoutExpired` like ``Popen.wait``; the
+    signal methods go to the command's process group (each command gets its own session).
+    """
+
+    args: list[str]
+    pid: int
+    stdout_path: Path
+    stderr_path: Path
+    returncode: int | None = None
+
+    def poll(self) -> int | None:
+        raise NotImplementedError
+
+    def wait(self, timeout_s: float | None = None) -> int:
+        raise NotImplementedError
+
+    def send_signal(self, sig: int) -> None:
+        raise NotImplementedError
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def interrupt(self) -> None:
+        self.send_signal(signal.SIGINT)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    @property
+    def stdout(self) -> str:
+        return self.stdout_path.read_text(errors="replace") if self.stdout_path.exists() else ""
+
+    @property
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace") if self.stderr_path.exists() else ""
+
+    def result(self) -> subprocess.CompletedProcess:
+        if self.returncode is None:
+            raise RuntimeError(f"{self.args[0]} is still running; wait() first")
+        return subprocess.CompletedProcess(self.args, self.returncode, self.stdout, self.stderr)
+
+    def stop(self, timeout_s: float = 10.0, sig: int = signal.SIGINT) -> int:
+        """Signal (SIGINT by default), wait, and kill if it does not exit in ``timeout_s``."""
+        if self.poll() is None:
+            self.send_signal(sig)
+            try:
+                return self.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.kill()
+                return self.wait(timeout_s)
+        return self.returncode  # type: ignore[return-value]
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.args[0]!r} pid={self.pid} returncode={self.returncode}>"
+
+
+class HostHandle(CommandHandle):
+    def __init__(self, args: list[str], run_dir: Path, *, env, cwd):
+        self.args = args
+        self.stdout_path = run_dir / "stdout"
+        self.stderr_path = run_dir / "stderr"
+        with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
+            self._proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                                          env=None if env is None else dict(env), cwd=cwd, start_new_session=True)
+        self.pid = self._proc.pid
+
+    def poll(self) -> int | None:
+        self.returncode = self._proc.poll()
+        return self.returncode
+
+    def wait(self, timeout_s: float | None = None) -> int:
+        self.returncode = self._proc.wait(timeout_s)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.killpg(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+class GuestHandle(CommandHandle):
+    def __init__(self, guest: UmlGuest, cmd_id: str, args: list[str], run_dir: Path, pid: int):
+        self.guest = guest
+        self.cmd_id = cmd_id
+        self.args = args
+        self.run_dir = run_dir
+        self.pid = pid  # inside the guest
+        self.stdout_path = run_dir / "stdout"
+        self.stderr_path = run_dir / "stderr"
+        self._signals = 0
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            done = _read_json(self.run_dir / "exit.json")
+            if done is not None:
+                self.returncode = int(done["returncode"])
+        return self.returncode
+
+    def wait(self, timeout_s: float | None = None) -> int:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        delay = 0.002
+        while self.poll() is None:
+            if not self.guest.alive():
+                raise SocketCANUnavailable(f"the user-mode Linux guest exited while {self.args[0]} ran "
+                                           f"(log: {self.guest.console})")
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(self.args, timeout_s, self.stdout, self.stderr)
+            time.sleep(delay)
+            delay = min(delay * 1.5, 0.02)
+        return self.returncode  # type: ignore[return-value]
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            self._signals += 1
+            _atomic_write_json(self.guest.spool / "sig" / f"{self.cmd_id}.{self._signals}.json",
+                               {"id": self.cmd_id, "signal": int(sig)})
+
+
+# ============================================================================= sessions
+class HostSession:
+    """Commands on this host, no channel management (a real CAN interface, or native vcan)."""
+
+    kind = "host"
+    python = sys.executable
+
+    def __init__(self, channels: Sequence[str] = (), *, work_dir: str | os.PathLike | None = None):
+        self.channels = tuple(channels)
+        self._own_dir = work_dir is None
+        self.work_dir = Path(work_dir) if work_dir is not None else None
+        self._n = 0
+        self.boot_time_s = 0.0
+
+    def start(self) -> "HostSession":
+        if self.work_dir is None:
+            self.work_dir = Path(tempfile.mkdtemp(prefix="imu-bench-cmd-"))
+        self.work_dir.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._own_dir and self.work_dir is not None:
+            shutil.rmtree(self.work_dir, ignore_errors=True)
+            self.work_dir = None
+
+    def spawn(self, cmd: Sequence[str], *, env: Mapping[str, str] | None = None,
+              cwd: str | os.PathLike | None = None) -> CommandHandle:
+        if self.work_dir is None:
+            raise RuntimeError("session not started")
+        argv = [os.fspath(a) for a in cmd]
+        if not argv:
+            raise ValueError("command must not be empty")
+        self._n += 1
+        run_dir = self.work_dir / f"cmd{self._n}"
+        run_dir.mkdir()
+        return HostHandle(argv, run_dir, env=env, cwd=cwd)
+
+    def run(self, cmd: Sequence[str], *, timeout_s: float, env: Mapping[str, str] | None = None,
+            cwd: str | os.PathLike | None = None, check: bool = False) -> subprocess.CompletedProcess:
+        """Run to completion: ``CompletedProcess(args, returncode, stdout, stderr)``.
+
+        On timeout the command is killed and :class:`subprocess.TimeoutExpired` raised; with
+        ``check`` a non-zero status raises :class:`subprocess.CalledProcessError`.
+        """
+        h = self.spawn(cmd, env=env, cwd=cwd)
+        try:
+            h.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            h.kill()
+            try:
+                h.wait(10.0)
+            except subprocess.TimeoutExpired:
+                pass
+            raise subprocess.TimeoutExpired(h.args, timeout_s, h.stdout, h.stderr) from None
+        res = h.result()
+        self._forget(h)
+        if check:
+            res.check_returncode()
+        return res
+
+    def _forget(self, h: CommandHandle) -> None:
+        shutil.rmtree(h.stdout_path.parent, ignore_errors=True)
+
+
+class SocketCANSession(HostSession):
+    """Channels with a real kernel SocketCAN stack for the life of the session.
+
+    ``kind`` None picks what :func:`detect` says (native, else user-mode Linux); ``"native"``
+    or ``"uml"`` forces one. With ``install`` the UML packages are installed when missing (root
+    on Debian). Native channels that this session created are deleted on close; a UML guest is
+    halted on close (unless ``detach``: then it keeps running for :meth:`attach`).
+    """
+
+    def __init__(self, channels: Sequence[str] = DEFAULT_CHANNELS, *, kind: str | None = None,
+                 host: HostEnv | None = None, install: bool = False, work_dir: str | os.PathLike | None = None,
+                 python: str | None = None, mem_mb: int = DEFAULT_MEM_MB, rmem_bytes: int = DEFAULT_RMEM_BYTES,
+                 boot_timeout_s: float = DEFAULT_BOOT_TIMEOUT_S, detach: bool = False):
+        super().__init__(_check_channels(channels), work_dir=work_dir)
+        if kind not in (None, "native", "uml"):
+            raise SocketCANUnavailable(f"socketcan kind must be native or uml, got {kind!r}")
+        self.requested_kind = kind
+        self.kind = "none"
+        self.reason = ""
+        self.host = host or HostEnv.current()
+        self.install = install
+        self.python = python or sys.executable
+        self.mem_mb = mem_mb
+        self.rmem_bytes = rmem_bytes
+        self.boot_timeout_s = boot_timeout_s
+        self.detach = detach
+        self.guest: UmlGuest | None = None
+        self._created: list[str] = []
+
+    @classmethod
+    def attach(cls, work_dir: str | os.PathLike) -> "SocketCANSession":
+        """A session on a guest left running by ``SocketCANSession(..., detach=True)``."""
+        guest = UmlGuest.attach(Path(work_dir))
+        s = cls(guest.channels, kind="uml", work_dir=work_dir, python=guest.python)
+        s.guest, s.kind, s.boot_time_s = guest, "uml", guest.boot_time_s or 0.0
+        s.reason = f"attached to the user-mode Linux guest in {work_dir} (pid {guest.pid})"
+        s._own_dir = False
+        return s
+
+    def start(self) -> "SocketCANSession":
+        status = detect(self.channels, host=self.host)
+        want = self.requested_kind or status.kind
+        if want == "none":
+            raise SocketCANUnavailable(status.reason)
+        if want == "native":
+            if status.kind != "native":
+                raise SocketCANUnavailable(f"native vcan unavailable: {status.reason}")
+            super().start()
+            self._created = native_up(self.channels, host=self.host)
+            self.kind, self.reason = "native", status.reason
+            return self
+        # user-mode Linux
+        kernel = status.uml
+        if status.install or kernel is None:
+            if not status.install:
+                raise SocketCANUnavailable(f"user-mode Linux unavailable: {status.reason}")
+            if not self.install:
+                raise SocketCANUnavailable(f"user-mode Linux needs {' '.join(status.install)} installed "
+                                           "(apt-get install -y ... as root, or install=True)")
+            apt_install(status.install, self.host)
+            kernel, why = find_uml(self.host)
+            if kernel is None:
+                raise SocketCANUnavailable(f"after installing {' '.join(status.install)}: {why}")
+        super().start()
+        shim = build_xstate_shim(self.work_dir, self.host)
+        try:
+            self.boot_time_s = self._boot(kernel, shim)
+        except SocketCANUnavailable as err:
+            if str(err) != _XSTATE_FAILURE:
+                raise
+            if shim is not None or not (self.install and self.host.is_root and self.host.is_debian):
+                raise SocketCANUnavailable(
+                    "user-mode Linux cannot restore this CPU's XSAVE state ('ptrace set fp regs failed'); "
+                    "the bench's LD_PRELOAD shim needs a C compiler: apt-get install -y gcc libc6-dev") from None
+            apt_install(SHIM_PACKAGES, self.host)
+            shim = build_xstate_shim(self.work_dir, self.host)
+            self.boot_time_s = self._boot(kernel, shim)
+        self.kind = "uml"
+        self.reason = status.reason
+        return self
+
+    def _boot(self, kernel: UmlKernel, shim: Path | None) -> float:
+        self.guest = UmlGuest(kernel, self.channels, self.work_dir, python=self.python, mem_mb=self.mem_mb,
+                              rmem_bytes=self.rmem_bytes, shim=shim)
+        for leftover in ("ready.json", "init-failed"):
+            (self.guest.spool / leftover).unlink(missing_ok=True)
+        return self.guest.boot(self.boot_timeout_s, detach=self.detach)
+
+    def close(self) -> None:
+        if self.guest is not None:
+            if not self.detach:
+                self.guest.shutdown()
+            self.guest = None
+        if self._created:
+            created, self._created = self._created, []
+            native_down(created, host=self.host)
+        if not self.detach:
+            super().close()
+
+    def spawn(self, cmd: Sequence[str], *, env: Mapping[str, str] | None = None,
+              cwd: str | os.PathLike | None = None) -> CommandHandle:
+        if self.guest is None:
+            return super().spawn(cmd, env=env, cwd=cwd)
+        return self.guest.submit(cmd, env=env, cwd=cwd)
+
+    def _forget(self, h: CommandHandle) -> None:
+        if isinstance(h, GuestHandle):
+            shutil.rmtree(h.run_dir, ignore_errors=True)
+        else:
+            super()._forget(h)
+
+    def describe(self) -> str:
+        boot = f", booted in {self.boot_time_s:.2f} s" if self.kind == "uml" and self.boot_time_s else ""
+        return f"{self.kind} ({', '.join(self.channels)}{boot}): {self.reason}"
+
+
+def exec_command(cmd: Sequence[str], *, channels: Sequence[str] = DEFAULT_CHANNELS, timeout_s: float,
+                 env: Mapping[str, str] | None = None, cwd: str | os.PathLike | None = None,
+                 kind: str | None = None, install: bool = False, host: HostEnv | None = None
+                 ) -> subprocess.CompletedProcess:
+    """Run one command where the channels exist (natively, or in a one-off UML guest)."""
+    with SocketCANSession(channels, kind=kind, install=install, host=host) as s:
+        return s.run(cmd, timeout_s=timeout_s, env=env, cwd=cwd)
+
+
+exec = exec_command  # noqa: A001 - the provider's documented name: socketcan.exec(cmd, ...)
+
+
+# ============================================================================= frame-rate probes
+@dataclasses.dataclass(frozen=True)
+class RateProbe:
+    """One paced burst: a sender at ``rate_hz`` and receivers counting sequence numbers."""
+
+    rate_hz: float
+    fd: bool
+    sent: int
+    received: tuple[int, ...]  # per receiver
+    lost: tuple[int, ...]  # per receiver: sequence gaps + frames never seen
+    sender_late_p99_ms: float
+    sender_late_max_ms: float
+    achieved_hz: float  # sent / sender wall time
+
+    @property
+    def zero_loss(self) -> bool:
+        return all(n == 0 for n in self.lost) and all(r == self.sent for r in self.received)
+
+
+def measure_rate(session: HostSession, *, rate_hz: float, duration_s: float = 3.0, receivers: int = 2,
+                 channel: str | None = None, fd: bool = False, data_len: int = 8, timeout_s: float = 120.0
+                 ) -> RateProbe:
+    """Pace ``rate_hz`` frames/s for ``duration_s`` through python-can socketcan to ``receivers``."""
+    if not 1.0 <= rate_hz <= 100_000:
+        raise ValueError(f"rate_hz must be in 1..100000, got {rate_hz}")
+    if not 1 <= receivers <= 8:
+        raise ValueError(f"receivers must be in 1..8, got {receivers}")
+    channel = channel or session.channels[0]
+    count = max(1, int(round(rate_hz * duration_s)))
+    tmp = Path(tempfile.mkdtemp(prefix="imu-bench-rate-"))
+    me = [session.python, "-m", "bench.socketcan"]
+    try:
+        rx = []
+        for i in range(receivers):
+            rx.append(session.spawn(me + ["probe-recv", "--channel", channel, "--count", str(count),
+                                          "--ready", str(tmp / f"ready{i}"), "--out", str(tmp / f"rx{i}.json")]
+                                    + (["--fd"] if fd else [])))
+        deadline = time.monotonic() + 60.0
+        while not all((tmp / f"ready{i}").exists() for i in range(receivers)):
+            if time.monotonic() > deadline or any(h.poll() is not None for h in rx):
+                raise SocketCANUnavailable(f"rate probe receivers did not start on {channel}: "
+                                           + "; ".join(_first_line(h.stderr) for h in rx if h.stderr))
+            time.sleep(0.01)
+        tx = session.run(me + ["probe-send", "--channel", channel, "--count", str(count), "--rate", repr(rate_hz),
+                               "--data-len", str(data_len), "--out", str(tmp / "tx.json")] + (["--fd"] if fd else []),
+                         timeout_s=timeout_s)
+        if tx.returncode != 0:
+            raise SocketCANUnavailable(f"rate probe sender failed on {channel}: {_first_line(tx.stderr)}")
+        for h in rx:
+            h.wait(timeout_s)
+        sent = json.loads((tmp / "tx.json").read_text())
+        got = [json.loads((tmp / f"rx{i}.json").read_text()) for i in range(receivers)]
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return RateProbe(rate_hz=rate_hz, fd=fd, sent=sent["sent"], received=tuple(g["received"] for g in got),
+                     lost=tuple(g["lost"] for g in got), sender_late_p99_ms=sent["late_p99_ms"],
+                     sender_late_max_ms=sent["late_max_ms"], achieved_hz=sent["achieved_hz"])
+
+
+@dataclasses.dataclass(frozen=True)
+class PeriodStats:
+    """Inter-arrival statistics of a periodic frame stream, from receive timestamps."""
+
+    n: int
+    nominal_ms: float
+    mean_ms: float
+    std_ms: float
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+
+    def line(self, label: str) -> str:
+        return (f"{label}: n={self.n} nominal {self.nominal_ms:.3f} ms, mean {self.mean_ms:.3f}, std "
+                f"{self.std_ms:.3f}, p50 {self.p50_ms:.3f}, p99 {self.p99_ms:.3f}, max {self.max_ms:.3f} ms")
+
+
+def period_stats(timestamps_s: Sequence[float], nominal_ms: float) -> PeriodStats:
+    ts = sorted(timestamps_s)
+    if len(ts) < 3:
+        raise ValueError(f"period_stats needs at least 3 timestamps, got {len(ts)}")
+    d = sorted((b - a) * 1e3 for a, b in zip(ts, ts[1:]))
+
+    def q(p: float) -> float:  # nearest-rank percentile
+        return d[min(len(d) - 1, max(0, math.ceil(p * len(d)) - 1))]
+
+    return PeriodStats(n=len(d), nominal_ms=nominal_ms, mean_ms=statistics.fmean(d), std_ms=statistics.pstdev(d),
+                       p50_ms=q(0.50), p99_ms=q(0.99), max_ms=d[-1])
+
+
+def parse_candump_log(text: str) -> list[tuple[float, str, int, bytes, bool]]:
+    """Lines of ``candump -l``/``-L`` (``(ts) chan ID#DATA`` or ``ID##F DATA``): (t_s, chan, id, data, is_fd)."""
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if not line.startswith("("):
+            continue
+        ts, chan, frame = line.split()[:3]
+        ident, _, rest = frame.partition("#")
+        is_fd = rest.startswith("#")
+        data_hex = rest[2:] if is_fd else rest
+        out.append((float(ts.strip("()")), chan, int(ident, 16), bytes.fromhex(data_hex), is_fd))
+    return out
+
+
+def measure_cangen_periods(session: HostSession, *, gap_ms: float = 10.0, count: int = 300,
+                           channel: str | None = None, can_id: int = 0x7A0, timeout_s: float = 120.0
+                           ) -> PeriodStats:
+    """``cangen -g gap_ms`` received by ``candump -L`` (kernel receive timestamps) on one channel."""
+    channel = channel or session.channels[0]
+    dump = session.spawn(["candump", "-L", "-n", str(count), f"{channel},{can_id:03X}:7FF"])
+    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
+    gen = session.run(["cangen", channel, "-g", repr(gap_ms), "-n", str(count), "-I", f"{can_id:03X}", "-L", "8",
+                       "-D", "i"], timeout_s=timeout_s)
+    if gen.returncode != 0:
+        dump.kill()
+        raise SocketCANUnavailable(f"cangen failed on {channel}: {_first_line(gen.stderr) or gen.returncode}")
+    try:
+        dump.wait(10.0)
+    except subprocess.TimeoutExpired:
+        dump.kill()
+        dump.wait(10.0)
+    frames = parse_candump_log(dump.stdout)
+    return period_stats([f[0] for f in frames], gap_ms)
+
+
+def measure_paced_periods(session: HostSession, *, gap_ms: float = 10.0, count: int = 300,
+                          channel: str | None = None, can_id: int = 0x7A1, timeout_s: float = 120.0
+                          ) -> PeriodStats:
+    """A python-can sender paced on absolute deadlines (``due += period``), received by ``candump -L``."""
+    channel = channel or session.channels[0]
+    me = [session.python, "-m", "bench.socketcan"]
+    dump = session.spawn(["candump", "-L", "-n", str(count), f"{channel},{can_id:03X}:7FF"])
+    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
+    tx = session.run(me + ["probe-send", "--channel", channel, "--count", str(count), "--rate",
+                           repr(1000.0 / gap_ms), "--id", str(can_id)], timeout_s=timeout_s)
+    if tx.returncode != 0:
+        dump.kill()
+        raise SocketCANUnavailable(f"paced sender failed on {channel}: {_first_line(tx.stderr)}")
+    try:
+        dump.wait(10.0)
+    except subprocess.TimeoutExpired:
+        dump.kill()
+        dump.wait(10.0)
+    return period_stats([f[0] for f in parse_candump_log(dump.stdout)], gap_ms)
+
+
+# ============================================================================= guest side
+class _Child:
+    def __init__(self, cmd_id: str, run_dir: Path, proc: subprocess.Popen, out, err):
+        self.cmd_id, self.run_dir, self.proc, self.out, self.err = cmd_id, run_dir, proc, out, err
+
+
+def _guest_setup(spool: Path) -> dict:
+    cfg = _read_json(spool / "config.json")
+    if cfg is None:
+        raise RuntimeError(f"no readable {spool / 'config.json'}")
+
+    def sh(*argv: str) -> None:
+        r = subprocess.run(list(argv), capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv)}: {_first_line(r.stderr) or r.returncode}")
+
+    for mod in cfg["modules"]:
+        r = subprocess.run(["insmod", mod], capture_output=True, text=True)
+        if r.returncode != 0 and "File exists" not in r.stderr:
+            raise RuntimeError(f"insmod {mod}: {_first_line(r.stderr) or r.returncode}")
+    for name in ("rmem_default", "rmem_max", "wmem_default", "wmem_max"):
+        Path(f"/proc/sys/net/core/{name}").write_text(f"{cfg['rmem_bytes']}\n")
+    sh("ip", "link", "set", "dev", "lo", "up")
+    for ch in cfg["channels"]:
+        sh("ip", "link", "add", "dev", ch, "type", "vcan")
+        sh("ip", "link", "set", "dev", ch, "mtu", str(cfg["mtu"]))
+        sh("ip", "link", "set", "dev", ch, "txqueuelen", str(cfg["txqueuelen"]))
+        sh("ip", "link", "set", "dev", ch, "up")
+    return {"kernel": os.uname().release, "cpus": os.cpu_count(), "channels": cfg["channels"],
+            "rmem_default": int(Path("/proc/sys/net/core/rmem_default").read_text())}
+
+
+def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> int:
+    """The command server: run command files from ``spool/cmd``, signals from ``spool/sig``.
+
+    Runs inside the guest (``python -m bench.socketcan guest-server --spool DIR``); with
+    ``setup=False`` it runs anywhere, which is how its protocol is tested on the host.
+    """
+    spool = Path(spool)
+    info = _guest_setup(spool) if setup else {"kernel": os.uname().release, "cpus": os.cpu_count(), "channels": []}
+    info["server_pid"] = os.getpid()
+    children: dict[str, _Child] = {}
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    signal.signal(signal.SIGCHLD, lambda *_: None)
+    signal.set_wakeup_fd(wake_w)
+    _atomic_write_json(spool / "ready.json", info)
+    cmd_dir, sig_dir = spool / "cmd", spool / "sig"
+    stopping = False
+    while True:
+        for name in sorted(os.listdir(cmd_dir)):
+            if not name.endswith(".json"):
+                continue
+            path = cmd_dir / name
+            req = _read_json(path)
+            path.unlink(missing_ok=True)
+            if req is None:
+                continue
+            cmd_id = name[: -len(".json")]
+            run_dir = spool / "run" / cmd_id
+            run_dir.mkdir(parents=True, exist_ok=True)
+            out = open(run_dir / "stdout", "wb")
+            err = open(run_dir / "stderr", "wb")
+            try:
+                proc = subprocess.Popen(req["argv"], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                                        env=req.get("env"), cwd=req.get("cwd"), start_new_session=True)
+            except OSError as e:
+                out.close()
+                err.close()
+                _atomic_write_json(run_dir / "started.json",
+                                   {"error": f"{e.strerror or e}: {e.filename or req['argv'][0]}", "errno": e.errno})
+                continue
+            children[cmd_id] = _Child(cmd_id, run_dir, proc, out, err)
+            _atomic_write_json(run_dir / "started.json", {"pid": proc.pid})
+        for name in sorted(os.listdir(sig_dir)):
+            if not name.endswith(".json"):
+                continue
+            path = sig_dir / name
+            req = _read_json(path)
+            path.unlink(missing_ok=True)
+            child = children.get((req or {}).get("id"))
+            if child is not None and child.proc.poll() is None:
+                try:
+                    os.killpg(child.proc.pid, int(req["signal"]))
+                except ProcessLookupError:
+                    pass
+        for cmd_id, child in list(children.items()):
+            rc = child.proc.poll()
+            if rc is not None:
+                for f in (child.out, child.err):
+                    f.flush()
+                    os.fsync(f.fileno())
+                    f.close()
+                _atomic_write_json(child.run_dir / "exit.json", {"returncode": rc})
+                del children[cmd_id]
+        if not stopping and (spool / "shutdown").exists():
+            stopping = True
+            for child in children.values():
+                try:
+                    os.killpg(child.proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+            kill_at = time.monotonic() + 2.0
+        if stopping:
+            if not children:
+                break
+            if time.monotonic() > kill_at:
+                for child in children.values():
+                    try:
+                        os.killpg(child.proc.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+        try:
+            select.select([wake_r], [], [], poll_s)
+            while os.read(wake_r, 512):
+                pass
+        except BlockingIOError:
+            pass
+    _atomic_write_json(spool / "stopped", {"t": time.time()})
+    return 0
+
+
+def _probe_send(a: argparse.Namespace) -> int:
+    import struct
+
+    import can
+
+    bus = can.Bus(interface="socketcan", channel=a.channel, fd=a.fd, receive_own_messages=False)
+    period = 1.0 / a.rate
+    pad = bytes(max(0, a.data_len - 4))
+    late = []
+    sent = 0
+    try:
+        t0 = time.perf_counter() + 0.02
+        for i in range(a.count):
+            due = t0 + i * period
+            now = time.perf_counter()
+            if due > now:
+                time.sleep(due - now)
+                now = time.perf_counter()
+            late.append(now - due)
+            msg = can.Message(arbitration_id=a.id, data=struct.pack("<I", i) + pad, is_extended_id=False,
+                              is_fd=a.fd)
+            give_up = now + 1.0
+            while True:  # ENOBUFS: retry to a deadline, never drop silently
+                try:
+                    bus.send(msg)
+                    break
+                except can.CanOperationError:
+                    if time.perf_counter() > give_up:
+                        raise
+                    time.sleep(0.0005)
+            sent += 1
+        elapsed = time.perf_counter() - t0
+    finally:
+        bus.shutdown()
+    late.sort()
+    res = {"sent": sent, "achieved_hz": sent / elapsed if elapsed > 0 else 0.0,
+           "late_p99_ms": late[min(len(late) - 1, math.ceil(0.99 * len(late)) - 1)] * 1e3,
+           "late_max_ms": late[-1] * 1e3}
+    if a.out:
+        _atomic_write_json(Path(a.out), res)
+    return 0
+
+
+def _probe_recv(a: argparse.Namespace) -> int:
+    import struct
+
+    import can
+
+    bus = can.Bus(interface="socketcan", channel=a.channel, fd=a.fd,
+                  can_filters=[{"can_id": a.id, "can_mask": 0x7FF, "extended": False}])
+    Path(a.ready).touch()
+    received = lost = 0
+    expect = 0
+    try:
+        deadline = time.monotonic() + a.timeout
+        while time.monotonic() < deadline:
+            msg = bus.recv(timeout=a.idle if received else a.timeout)
+            if msg is None:
+                if received:
+                    break
+                continue
+            seq = struct.unpack_from("<I", msg.data)[0]
+            received += 1
+            if seq > expect:
+                lost += seq - expect
+            expect = max(expect, seq + 1)
+            if seq + 1 >= a.count:
+                break
+    finally:
+        bus.shutdown()
+    lost += max(0, a.count - expect)
+    _atomic_write_json(Path(a.out), {"received": received, "lost": lost})
+    return 0
+
+
+def _guest_main(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.socketcan")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("guest-server")
+    g.add_argument("--spool", required=True, type=Path)
+    g.add_argument("--no-setup", action="store_true")
+    for name in ("probe-send", "probe-recv"):
+        q = sub.add_parser(name)
+        q.add_argument("--channel", required=True)
+        q.add_argument("--count", type=int, required=True)
+        q.add_argument("--id", type=int, default=0x123)
+        q.add_argument("--fd", action="store_true")
+        q.add_argument("--out")
+        if name == "probe-send":
+            q.add_argument("--rate", type=float, required=True)
+            q.add_argument("--data-len", type=int, default=8)
+        else:
+            q.add_argument("--ready", required=True)
+            q.add_argument("--timeout", type=float, default=60.0)
+            q.add_argument("--idle", type=float, default=2.0)
+    a = p.parse_args(argv)
+    if a.cmd == "guest-server":
+        return guest_server(a.spool, setup=not a.no_setup)
+    if a.cmd == "probe-send":
+        return _probe_send(a)
+    return _probe_recv(a)
+
+
+if __name__ == "__main__":
+    sys.exit(_guest_main(sys.argv[1:]))
