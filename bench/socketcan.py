@@ -71,11 +71,12 @@ DEFAULT_MEM_MB = 1024
 # so the default 208 KiB holds ~200 frames, i.e. 0.14 s of the classic layout at 100 Hz. 4 MiB
 # holds ~4000 frames: a receiver that is descheduled for a second loses nothing.
 DEFAULT_RMEM_BYTES = 4 * 1024 * 1024
+KERNEL_DEFAULT_RMEM_BYTES = 212992  # net.core.rmem_default of Linux 6.1 (the guest's kernel)
 DEFAULT_BOOT_TIMEOUT_S = 90.0
 IFNAMSIZ = 16
 _PROBE_IFACE = "imbprobe0"
 
-Runner = Callable[[Sequence[str]], subprocess.CompletedProcess]
+Runner = Callable[..., subprocess.CompletedProcess]  # run(argv, *, timeout_s=..., env=None)
 
 
 def run_host(argv: Sequence[str], *, timeout_s: float = 120.0, env: Mapping[str, str] | None = None
@@ -330,13 +331,12 @@ def apt_install(packages: Sequence[str], host: HostEnv, *, timeout_s: float = 90
                                    f"(root={host.is_root}, debian={host.is_debian})")
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
     install = ["apt-get", "install", "-y", "--no-install-recommends", *packages]
-    r = run_host(install, timeout_s=timeout_s, env=env) if host.run is run_host else host.run(install)
+    r = host.run(install, timeout_s=timeout_s, env=env)
     if r.returncode != 0:
-        u = run_host(["apt-get", "update"], timeout_s=timeout_s, env=env) if host.run is run_host \
-            else host.run(["apt-get", "update"])
+        u = host.run(["apt-get", "update"], timeout_s=timeout_s, env=env)
         if u.returncode != 0:
             raise SocketCANUnavailable(f"apt-get update failed: {_first_line(u.stderr) or u.returncode}")
-        r = run_host(install, timeout_s=timeout_s, env=env) if host.run is run_host else host.run(install)
+        r = host.run(install, timeout_s=timeout_s, env=env)
     if r.returncode != 0:
         raise SocketCANUnavailable(f"apt-get install {' '.join(packages)} failed: "
                                    f"{_first_line(r.stderr) or r.returncode}")
@@ -866,12 +866,13 @@ class HostSession:
                 pass
             raise subprocess.TimeoutExpired(h.args, timeout_s, h.stdout, h.stderr) from None
         res = h.result()
-        self._forget(h)
+        self.discard(h)
         if check:
             res.check_returncode()
         return res
 
-    def _forget(self, h: CommandHandle) -> None:
+    def discard(self, h: CommandHandle) -> None:
+        """Delete a finished command's output files."""
         shutil.rmtree(h.stdout_path.parent, ignore_errors=True)
 
 
@@ -906,9 +907,11 @@ class SocketCANSession(HostSession):
 
     @classmethod
     def attach(cls, work_dir: str | os.PathLike) -> "SocketCANSession":
-        """A session on a guest left running by ``SocketCANSession(..., detach=True)``."""
+        """A session on a guest left running by ``SocketCANSession(..., detach=True)``.
+
+        Closing it leaves the guest running; ``session.guest.shutdown()`` halts it."""
         guest = UmlGuest.attach(Path(work_dir))
-        s = cls(guest.channels, kind="uml", work_dir=work_dir, python=guest.python)
+        s = cls(guest.channels, kind="uml", work_dir=work_dir, python=guest.python, detach=True)
         s.guest, s.kind, s.boot_time_s = guest, "uml", guest.boot_time_s or 0.0
         s.reason = f"attached to the user-mode Linux guest in {work_dir} (pid {guest.pid})"
         s._own_dir = False
@@ -980,11 +983,11 @@ class SocketCANSession(HostSession):
             return super().spawn(cmd, env=env, cwd=cwd)
         return self.guest.submit(cmd, env=env, cwd=cwd)
 
-    def _forget(self, h: CommandHandle) -> None:
+    def discard(self, h: CommandHandle) -> None:
         if isinstance(h, GuestHandle):
             shutil.rmtree(h.run_dir, ignore_errors=True)
         else:
-            super()._forget(h)
+            super().discard(h)
 
     def describe(self) -> str:
         boot = f", booted in {self.boot_time_s:.2f} s" if self.kind == "uml" and self.boot_time_s else ""
@@ -1020,6 +1023,15 @@ class RateProbe:
     @property
     def zero_loss(self) -> bool:
         return all(n == 0 for n in self.lost) and all(r == self.sent for r in self.received)
+
+    @property
+    def sustained(self) -> bool:
+        """Zero loss and the sender kept the pace (within 2 %: it shares the CPU with the receivers)."""
+        return self.zero_loss and self.achieved_hz >= 0.98 * self.rate_hz
+
+    def line(self) -> str:
+        return (f"sent {self.sent} at {self.achieved_hz:.0f}/s, received {list(self.received)}, lost {list(self.lost)}, "
+                f"sender late p99 {self.sender_late_p99_ms:.2f} ms, max {self.sender_late_max_ms:.2f} ms")
 
 
 def measure_rate(session: HostSession, *, rate_hz: float, duration_s: float = 3.0, receivers: int = 2,
@@ -1060,6 +1072,23 @@ def measure_rate(session: HostSession, *, rate_hz: float, duration_s: float = 3.
     return RateProbe(rate_hz=rate_hz, fd=fd, sent=sent["sent"], received=tuple(g["received"] for g in got),
                      lost=tuple(g["lost"] for g in got), sender_late_p99_ms=sent["late_p99_ms"],
                      sender_late_max_ms=sent["late_max_ms"], achieved_hz=sent["achieved_hz"])
+
+
+def zero_loss_rate(session: HostSession, rates_hz: Sequence[float], *, duration_s: float = 3.0, receivers: int = 2,
+                   fd: bool = False, channel: str | None = None, log: Callable[[RateProbe], None] | None = None
+                   ) -> float | None:
+    """The highest of the ascending ``rates_hz`` that is :attr:`RateProbe.sustained`; probing stops at the first
+    that is not. FD probes send 64-byte frames, classic ones 8-byte frames."""
+    best = None
+    for rate in rates_hz:
+        p = measure_rate(session, rate_hz=rate, duration_s=duration_s, receivers=receivers, fd=fd, channel=channel,
+                         data_len=64 if fd else 8)
+        if log is not None:
+            log(p)
+        if not p.sustained:
+            break
+        best = rate
+    return best
 
 
 @dataclasses.dataclass(frozen=True)
