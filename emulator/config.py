@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from emulator import earth
 
@@ -49,7 +52,7 @@ class ConfigError(ValueError):
 
 
 def _num(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ConfigError(f"{name} must be a number, got {value!r}")
     v = float(value)
     if not math.isfinite(v):
@@ -58,8 +61,10 @@ def _num(name: str, value: Any) -> float:
 
 
 def _vec(name: str, value: Any, n: int) -> tuple[float, ...]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
         return (_num(name, value),) * n
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
     if not isinstance(value, (list, tuple)) or len(value) != n:
         raise ConfigError(f"{name} must be a number or a list of {n} numbers, got {value!r}")
     return tuple(_num(f"{name}[{i}]", v) for i, v in enumerate(value))
@@ -419,29 +424,39 @@ class ImuConfig:
     def max_increment_counts(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """Largest plausible per-sample count increment per axis, (gyro xyz, accel xyz).
 
-        True rate (Earth rate plus the sway rate bound ``sum 2 pi f A``) and specific force
-        (gravity plus the vibration amplitudes), scaled by ``1 + |sf| + sum |m|``, plus
-        ``|bias| + |warm-up|`` and the Gauss-Markov sigma at 6 sigma, all times dt; plus white
-        noise ``6 N sqrt(dt)``; plus raw dither ``min(2 A, 2 pi f (1 + r) A dt)``.
+        Per body axis i: the true rate ``|(C_b_n.T omega_ie_n)_i| + Omega sum(A_sway) +
+        sum(2 pi f A_sway)`` (a rotation by at most ``sum(A_sway)`` moves a vector by at most that
+        fraction of its length; the sway rate is bounded by the sum of the Euler rates) and the
+        true specific force ``|(C_b_n.T g_n)_i| + g sum(A_sway) + sum(V_vib)``, passed through
+        ``|I + S + M|`` row by row; plus ``|bias| + |warm-up| + 6 sigma_GM``, all times dt; plus
+        white noise ``6 N sqrt(dt)``; plus raw dither ``min(2 A, 2 pi f (1 + r) A dt)``.
         """
+        from emulator.rotation import dcm_from_euler
+
         dt = self.dt_s
         dist = self.disturbance
+        C = dcm_from_euler(self.roll_rad, self.pitch_rad, self.heading_rad)
+        sway_angle = sum(dist.sway_rph_amplitude_rad)
         sway_rate = sum(2 * math.pi * f * a for a, f in zip(dist.sway_rph_amplitude_rad, dist.sway_rph_frequency_hz))
-        omega_max = earth.OMEGA_IE + sway_rate
-        f_max = earth.gravity_mps2(self.latitude_rad, self.height_m) + sum(dist.vibration_amplitude_mps2)
+        g = earth.gravity_mps2(self.latitude_rad, self.height_m)
+        w_b = C.T @ earth.omega_ie_n(self.latitude_rad)
+        f_b = C.T @ earth.gravity_n(self.latitude_rad, self.height_m)
+        true_gyro = [abs(float(w_b[i])) + earth.OMEGA_IE * sway_angle + sway_rate for i in range(3)]
+        true_accel = [abs(float(f_b[i])) + g * sway_angle + sum(dist.vibration_amplitude_mps2) for i in range(3)]
         k = NOISE_SIGMA_BOUND
         out = []
         for errs, true_max, white, gm, bias, weight in (
-            (self.gyro, omega_max, self.gyro.arw_rad_per_sqrt_s, self.gyro.gm_sigma_rad_per_s,
+            (self.gyro, true_gyro, self.gyro.arw_rad_per_sqrt_s, self.gyro.gm_sigma_rad_per_s,
              self.gyro.bias_rad_per_s, self.gyro_weight_rad),
-            (self.accel, f_max, self.accel.vrw_mps2_per_sqrt_hz, self.accel.gm_sigma_mps2,
+            (self.accel, true_accel, self.accel.vrw_mps2_per_sqrt_hz, self.accel.gm_sigma_mps2,
              self.accel.bias_mps2, self.accel_weight_mps),
         ):
             mis = misalignment_matrix(errs.misalignment_rad)
             axes = []
             for i in range(3):
-                gain = 1.0 + abs(errs.scale_factor_ppm[i]) * 1e-6 + sum(abs(m) for m in mis[i])
-                rate = gain * true_max + abs(bias[i]) + abs(errs.warmup_magnitude[i]) + k * gm[i]
+                gain_row = [(1.0 + errs.scale_factor_ppm[i] * 1e-6 if j == i else mis[i][j]) for j in range(3)]
+                rate = sum(abs(gain_row[j]) * true_max[j] for j in range(3))
+                rate += abs(bias[i]) + abs(errs.warmup_magnitude[i]) + k * gm[i]
                 inc = rate * dt + k * white[i] * math.sqrt(dt)
                 if errs is self.gyro and self.dither.raw:
                     a, f = self.dither.amplitude_rad[i], self.dither.frequency_hz[i]

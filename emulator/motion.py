@@ -26,7 +26,7 @@ import numpy as np
 
 from emulator import earth
 from emulator.config import ImuConfig
-from emulator.rotation import dcm_from_euler, omega_nb_b_from_euler_rates
+from emulator.rotation import dcm_from_euler
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
 
@@ -68,24 +68,48 @@ class BaseMotion:
         t = np.asarray(t, dtype=float)
         return self.sway_amp * self.sway_w * np.cos(np.multiply.outer(t, self.sway_w))
 
+    def _body_vectors(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(omega_ib_b, f_ib_b without vibration)`` at times t under sway, elementwise.
+
+        ``C_b_n.T v = Ry(-roll) Rx(-pitch) Rz(heading) v`` applied to ``omega_ie_n`` and ``g_n``,
+        plus ``omega_nb_b = [h' sr cp + p' cr, r' - h' sp, -h' cr cp + p' sr]`` (r, p, h = roll,
+        pitch, heading; s, c = sin, cos), i.e. :func:`emulator.rotation.omega_nb_b_from_euler_rates`
+        written out (the tests check one against the other and against finite differences).
+        """
+        arg = np.multiply.outer(t, self.sway_w)
+        e = self.euler0 + self.sway_amp * np.sin(arg)
+        rates = self.sway_amp * self.sway_w * np.cos(arg)
+        sr, cr = np.sin(e[..., 0]), np.cos(e[..., 0])
+        sp, cp = np.sin(e[..., 1]), np.cos(e[..., 1])
+        sh, ch = np.sin(e[..., 2]), np.cos(e[..., 2])
+        r_dot, p_dot, h_dot = rates[..., 0], rates[..., 1], rates[..., 2]
+        out = []
+        for v in (self.omega_ie_n, self.g_n):
+            # Rz(heading) v
+            a0 = ch * v[0] - sh * v[1]
+            a1 = sh * v[0] + ch * v[1]
+            a2 = v[2]
+            # Rx(-pitch)
+            b1 = cp * a1 + sp * a2
+            b2 = -sp * a1 + cp * a2
+            # Ry(-roll)
+            out.append(np.stack([cr * a0 - sr * b2, b1, sr * a0 + cr * b2], axis=-1))
+        w_ie_b, f_b = out
+        w_nb_b = np.stack([h_dot * sr * cp + p_dot * cr, r_dot - h_dot * sp, -h_dot * cr * cp + p_dot * sr], axis=-1)
+        return w_nb_b + w_ie_b, f_b
+
     def omega_ib_b(self, t: np.ndarray) -> np.ndarray:
-        """Instantaneous ``omega_ib_b`` at times t, (n, 3) rad/s."""
+        """Instantaneous ``omega_ib_b`` at times t, (..., 3) rad/s."""
         t = np.asarray(t, dtype=float)
         if not self.has_sway:
             return np.broadcast_to(self.omega_ib_b_rest, t.shape + (3,)).copy()
-        e = self.euler(t)
-        r = self.euler_rates(t)
-        C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
-        w_nb = omega_nb_b_from_euler_rates(e[..., 0], e[..., 1], r[..., 0], r[..., 1], r[..., 2])
-        return w_nb + np.einsum("...ji,j->...i", C, self.omega_ie_n)
+        return self._body_vectors(t)[0]
 
     def f_ib_b(self, t: np.ndarray) -> np.ndarray:
-        """Instantaneous ``f_ib_b`` at times t, (n, 3) m/s^2."""
+        """Instantaneous ``f_ib_b`` at times t, (..., 3) m/s^2."""
         t = np.asarray(t, dtype=float)
         if self.has_sway:
-            e = self.euler(t)
-            C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
-            f = np.einsum("...ji,j->...i", C, self.g_n)
+            f = self._body_vectors(t)[1]
         else:
             f = np.broadcast_to(self.f_ib_b_rest, t.shape + (3,)).copy()
         if self.has_vibration:
@@ -108,10 +132,9 @@ class BaseMotion:
             t_mid = (k - 0.5) * dt
             t_nodes = t_mid[:, None] + (0.5 * dt) * _GL_NODES[None, :]  # (n, 4)
             w = (0.5 * dt) * _GL_WEIGHTS
-            dtheta = np.einsum("nqi,q->ni", self.omega_ib_b(t_nodes), w)
-            e = self.euler(t_nodes)
-            C = dcm_from_euler(e[..., 0], e[..., 1], e[..., 2])
-            dv = np.einsum("nqi,q->ni", np.einsum("...ji,j->...i", C, self.g_n), w)
+            w_b, f_b = self._body_vectors(t_nodes)
+            dtheta = np.einsum("nqi,q->ni", w_b, w)
+            dv = np.einsum("nqi,q->ni", f_b, w)
         if self.has_vibration:
             t_mid = (k - 0.5) * dt
             arg = np.multiply.outer(t_mid, self.vib_w)
