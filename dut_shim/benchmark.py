@@ -1,0 +1,116 @@
+"""Per-sample cost of the DUT shim: receive + check + assemble + align (+ publish).
+
+    python -m dut_shim.benchmark [--quick]
+
+Frames of a stationary IMU (100 Hz, 36.37 deg N, tilted and turned) are encoded once; the
+shim then processes them in lock-step (``on_frame`` for every frame, ``tick`` once per sample)
+through WAIT, COARSE and FINE. The baseline is the wire codec's own check/decode of the *same*
+frames, measured in the same run, so the ratio says what the shim adds on top of decoding.
+Each figure is the best of several repeats (the least disturbed by other load on the machine).
+Target: <= 30 us per IMU sample in the classic layout (>= 33,000 samples/s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import dbc
+from dut_shim.alignment import dcm_from_euler
+from dut_shim.config import AlignmentConfig, ShimConfig
+from dut_shim.constants import OMEGA_IE, gravity
+from dut_shim.shim import Shim
+
+TARGET_US = 30.0
+RATE_HZ = 100.0
+LAT = math.radians(36.37)
+GYRO_WEIGHT = 1e-8
+ACCEL_WEIGHT = 1e-6
+NAMES = ("GyroCountX", "GyroCountY", "GyroCountZ", "AccelCountX", "AccelCountY", "AccelCountZ")
+
+
+def _frames(contract, n: int) -> list[list]:
+    """Encoded frames of n samples of a stationary IMU (counts floor(accumulated / weight))."""
+    c = dcm_from_euler(0.01, -0.02, 0.6)
+    w_n = (0.0, OMEGA_IE * math.cos(LAT), OMEGA_IE * math.sin(LAT))
+    f_n = (0.0, 0.0, gravity(LAT))
+    w_b = [sum(c[j][i] * w_n[j] for j in range(3)) for i in range(3)]  # C_b_n.T @ w_n
+    f_b = [sum(c[j][i] * f_n[j] for j in range(3)) for i in range(3)]
+    enc = contract.encoder()
+    out = []
+    for k in range(1, n + 1):
+        t = k / RATE_HZ
+        sig = {"SampleCounter": k % 65536}
+        for i in range(3):
+            sig[NAMES[i]] = math.floor(w_b[i] * t / GYRO_WEIGHT) % (1 << 32)
+            sig[NAMES[3 + i]] = math.floor(f_b[i] * t / ACCEL_WEIGHT) % (1 << 32)
+        out.append(enc.encode_stream("imu_sample", sig, timestamp=t))
+    return out
+
+
+def _time_shim(contract, frames, publish_period_ms) -> float:
+    cfg = ShimConfig(latitude_rad=LAT, rate_hz=RATE_HZ, gyro_weight_rad=GYRO_WEIGHT, accel_weight_mps=ACCEL_WEIGHT,
+                     publish_period_ms=publish_period_ms, alignment=AlignmentConfig(start_s=1.0, coarse_s=5.0, fine_s=60.0))
+    shim = Shim(cfg, contract)
+    on_frame, tick = shim.on_frame, shim.tick
+    t0 = time.perf_counter()
+    for k, fs in enumerate(frames, 1):
+        t = k / RATE_HZ
+        for f in fs:
+            on_frame(f, t)
+        tick(t)
+    dt = time.perf_counter() - t0
+    if shim.counters["imu_samples_valid"] < len(frames) - 1:
+        raise RuntimeError(f"benchmark run lost samples: {shim.counters}")
+    return dt / len(frames) * 1e6
+
+
+def _time_decode(contract, frames) -> float:
+    chk = contract.checker()
+    check = chk.check
+    t0 = time.perf_counter()
+    for fs in frames:
+        for f in fs:
+            check(f)
+    return (time.perf_counter() - t0) / len(frames) * 1e6
+
+
+def run_benchmark(quick: bool = False) -> list[dict]:
+    """Rows {"name", "value", "unit", "baseline", "ratio"}: us per IMU sample vs the codec's decode."""
+    n = 1500 if quick else 12000
+    repeats = 2 if quick else 5
+    rows = []
+    for layout in ("classic", "fd"):
+        contract = dbc.load(layout)
+        frames = _frames(contract, n)
+        base = min(_time_decode(contract, frames) for _ in range(repeats))
+        full = min(_time_shim(contract, frames, None) for _ in range(repeats))
+        align = min(_time_shim(contract, frames, 10000.0) for _ in range(repeats))
+        rows.append({"name": f"dut_shim.{layout}.us_per_sample", "value": round(full, 2), "unit": "us",
+                     "baseline": round(base, 2), "ratio": round(full / base, 2)})
+        rows.append({"name": f"dut_shim.{layout}.us_per_sample_without_publishing", "value": round(align, 2),
+                     "unit": "us", "baseline": round(base, 2), "ratio": round(align / base, 2)})
+        rows.append({"name": f"dut_shim.{layout}.samples_per_s", "value": round(1e6 / full),
+                     "unit": "1/s", "baseline": round(1e6 / base), "ratio": round(base / full, 3)})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dut_shim.benchmark", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer samples and repeats")
+    args = p.parse_args(argv)
+    rows = run_benchmark(args.quick)
+    w = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{w}}  {'value':>10} {'unit':<4}  {'baseline':>10}  ratio")
+    for r in rows:
+        print(f"{r['name']:<{w}}  {r['value']:>10} {r['unit']:<4}  {r['baseline']:>10}  {r['ratio']}")
+    classic = next(r for r in rows if r["name"] == "dut_shim.classic.us_per_sample")
+    verdict = "meets" if classic["value"] <= TARGET_US else "misses"
+    print(f"classic layout: {classic['value']} us per IMU sample {verdict} the target of {TARGET_US:g} us "
+          f"(baseline = the codec's check/decode of the same frames)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
