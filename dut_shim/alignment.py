@@ -13,6 +13,8 @@ so a lock-step run and a paced run give the same numbers):
   ``initial = "given"`` FINE starts at ``n_a`` from the given attitude.
 - FINE for ``n_fine = round(fine_s rate)`` steps, then ALIGNED (the loop keeps running and the
   attitude keeps being published). FAULT is set from outside (the receiver's supervision).
+- The state reported with sample k is the state after sample k's step: WAIT for ``k <= n_a``,
+  COARSE for ``n_a < k < n_f``, FINE for ``n_f <= k < n_f + n_fine``, then ALIGNED.
 
 Coarse alignment (analytic, double vector / TRIAD): with the mean specific force ``f`` and the
 mean angular rate ``w`` in b over the coarse window, the n axes in body coordinates are

@@ -121,7 +121,7 @@ class _OutStream:
         self.stream = stream
         self.period_s = period_s
         self.next_j = 0
-        self.pending: int | None = None  # sample index of a due sample-driven publication
+        self.pending: dict | None = None  # signals of a due sample-driven publication
         self.last_pub_s: float | None = None
 
 
@@ -614,7 +614,7 @@ class Shim:
         nxt = None
         for o in self._out:
             if t >= o.next_j * o.period_s - 1e-9:
-                o.pending = k
+                o.pending = self._signals(o.stream, k)  # the output computed from sample k, now
                 o.next_j = math.floor(t / o.period_s + 1e-9) + 1
             # first sample index whose time reaches the next publication time of this stream
             kk = math.ceil((o.next_j * o.period_s - 1e-9) / self.dt - 1e-9)
@@ -624,14 +624,14 @@ class Shim:
     def _publish(self, now_s: float, valid: bool) -> list[can.Message]:
         frames: list[can.Message] = []
         for o in self._out:
-            k = o.pending
-            if k is None:
+            sig = o.pending
+            if sig is None:
                 if valid or (o.last_pub_s is not None and now_s - o.last_pub_s < o.period_s - 1e-9):
                     continue
-                k = self._k_used if self._k_used is not None else 0
+                sig = self._signals(o.stream, self._k_used if self._k_used is not None else 0)
             o.pending = None
             o.last_pub_s = now_s
-            frames.extend(self._encoder.encode_stream(o.stream, self._signals(o.stream, k), timestamp=now_s))
+            frames.extend(self._encoder.encode_stream(o.stream, sig, timestamp=now_s))
         if frames:
             self.counters["ins_sent"] += len(frames)
             if self.tx_bus is not None:

@@ -180,3 +180,160 @@ def run_lockstep(shim, contract, scene: Scene, n_samples: int, *, k0: int = 1, s
             shim.on_frame(f, t)
         decode_outputs(contract, shim.tick(t), run)
     return run
+
+
+# --------------------------------------------------------------------------------------------
+# The oracle: expected alignment errors from the closed forms of the physics brief, section 3
+# --------------------------------------------------------------------------------------------
+
+def skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def euler(C):
+    """(roll, pitch, heading) of C_b_n as the conventions recover them."""
+    return (math.atan2(-C[2, 0], C[2, 2]), math.asin(C[2, 1]), math.atan2(C[0, 1], C[1, 1]))
+
+
+@dataclass
+class Timeline:
+    """Sample-exact alignment times for a start, coarse and fine duration at a rate."""
+
+    rate_hz: float
+    start_s: float
+    coarse_s: float
+    fine_s: float
+    settle_s: float
+
+    @property
+    def n_a(self):
+        return math.ceil(self.start_s * self.rate_hz - 1e-9)
+
+    @property
+    def n_f(self):
+        return self.n_a + round(self.coarse_s * self.rate_hz)
+
+    @property
+    def n_end(self):
+        return self.n_f + round(self.fine_s * self.rate_hz)
+
+    @property
+    def t_fine(self):
+        return self.n_f / self.rate_hz
+
+    @property
+    def t_avg(self):
+        return (self.n_f + round(self.settle_s * self.rate_hz)) / self.rate_hz
+
+
+def bias_n(scene: Scene, t: float) -> np.ndarray:
+    """Accelerometer bias resolved in n at time t (constant plus warm-up)."""
+    T = scene.warmup_T
+    wf = math.exp(-t / T) if scene.warmup_form == "decay" else 1.0 - math.exp(-t / T)
+    return scene.C @ (np.asarray(scene.accel_bias_b) + wf * np.asarray(scene.warmup_accel_b))
+
+
+def expected_phi(scene: Scene, zeta: float, corner_hz: float, t_avg: float, t_end: float) -> np.ndarray:
+    """Attitude error vector phi in n (C_est = (I - [phi x]) C_b_n) from the brief's closed forms.
+
+    Level (instantaneous at t_end): phi_E = -b_N/g - (2 zeta/w) eps_E,
+    phi_N = b_E/g - (2 zeta/w)(Omega cos L + eps_N), i.e. roll_err ~ -b_E/g + (2 zeta/w) Omega cos L
+    and pitch_err ~ +b_N/g for a level body. Heading (averaged over [t_avg, t_end]):
+    phi_U = mean{[(db_N/dt)/g - eps_E] / (Omega cos L) + tan L phi_N}; the mean of db_N/dt over
+    the window is (b_N(t_end) - b_N(t_avg)) / (t_end - t_avg) exactly.
+    """
+    L, g = scene.lat, scene.g
+    w = 2 * math.pi * corner_hz
+    s = 2 * zeta / w
+    eps = scene.C @ np.asarray(scene.gyro_bias_b)
+    oc = OMEGA * math.cos(L)
+    b_end = bias_n(scene, t_end)
+    phi_E = -b_end[1] / g - s * eps[0]
+    phi_N = b_end[0] / g - s * (oc + eps[1])
+    tau = t_end - t_avg
+    dbN = (b_end[1] - bias_n(scene, t_avg)[1]) / tau
+    ts = np.linspace(t_avg, t_end, 4001)
+    mean_bE = float(np.mean([bias_n(scene, t)[0] for t in ts]))  # smooth integrand: 4001 points, error < 1e-12
+    phi_N_mean = mean_bE / g - s * (oc + eps[1])
+    phi_U = (dbN / g - eps[0]) / oc + math.tan(L) * phi_N_mean
+    return np.array([phi_E, phi_N, phi_U])
+
+
+def expected_errors(scene: Scene, phi: np.ndarray):
+    """(roll, pitch, heading) errors of C_est = (I - [phi x]) C_b_n, heading wrapped to (-pi, pi]."""
+    C = scene.C
+    Ce = (np.eye(3) - skew(phi)) @ C
+    r, p, h = euler(Ce)
+    r0, p0, h0 = euler(C)
+    return r - r0, p - p0, wrap_pi(h - h0)
+
+
+def discrete_loop_tv(corner_hz: float, zeta: float, rate_hz: float, g: float) -> tuple[float, float]:
+    """Total variations of the documented discrete loop's responses (brief's loop equations).
+
+    Returns (TV_v, TV_s): TV_v of the tilt response to a unit velocity-increment impulse, TV_s
+    of the tilt response to a unit attitude-error step (including its initial jump). A bounded
+    input u with |u - c| <= U then gives |tilt| <= U TV (linear superposition).
+    """
+    w = 2 * math.pi * corner_hz
+    kb, k, dt = w * w / g, 2 * zeta * w, 1.0 / rate_hz
+    n = int(40 / (zeta * w) * rate_hz) + 10
+
+    def run(dv0, th0):
+        v, th, out = 0.0, th0, []
+        for i in range(n):
+            dv = g * th * dt + (dv0 if i == 0 else 0.0)
+            v = v + dv - k * v * dt
+            th = th - kb * v * dt
+            out.append(th)
+        return np.array(out)
+
+    h = run(1.0, 0.0)
+    tv_v = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], h])))))
+    s = run(0.0, 1.0)
+    tv_s = float(1.0 + np.sum(np.abs(np.diff(np.concatenate([[1.0], s])))))
+    return tv_v, tv_s
+
+
+@dataclass
+class Tolerance:
+    tilt: float
+    heading: float
+    why: str
+
+
+def tolerance(scene: Scene, *, zeta: float, corner_hz: float, t_fine: float, t_avg: float, t_end: float,
+              phi: np.ndarray, phi0: float, rel: float = 0.0) -> Tolerance:
+    """Derived tolerances (rad) for the tilt and heading errors of a fine alignment.
+
+    - accelerometer quantisation (remainder carried, weight q_v): the accumulated velocity error
+      per axis lies in [0, q_v); resolved in c a horizontal component deviates from its mean by at
+      most (sqrt(3)/2) q_v; only its changes drive the loop, so tilt_q <= (sqrt(3)/2) q_v TV_v.
+    - gyro quantisation (weight q_g): an attitude error within (sqrt(3)/2) q_g of its mean,
+      tilt <= (sqrt(3)/2) q_g TV_s; the mean control rate over tau errs by < sqrt(3) q_g / tau.
+    - heading: the mean control rate also carries the tilt change over the window (<= 2 tilt_q)/tau
+      and tan L times the tilt ripple: H = (sqrt(3) q_g + 2 tilt_q)/(tau Omega cos L) + |tan L| tilt_q.
+    - start-up transient: decays at least as exp(-zeta w t) from an initial tilt offset phi0 and the
+      Earth-rate step Omega cos L the control must build; envelope factor 2 (zeta >= 0.5):
+      tilt 2 phi0 exp(-zeta w (t_end - t_fine)); heading 2 (w phi0 + 2 Omega cos L)
+      exp(-zeta w (t_avg - t_fine)) / (zeta w tau Omega cos L).
+    - linearisation: the closed forms are first order; `rel` (the caller's stated second-order
+      terms) times the expected value, plus 3 |phi|^2 for products of attitude errors (the factor
+      covers tan L <= 2.75, i.e. |L| <= 70 deg).
+    """
+    L, g = scene.lat, scene.g
+    w = 2 * math.pi * corner_hz
+    tv_v, tv_s = discrete_loop_tv(corner_hz, zeta, scene.rate_hz, g)
+    oc = OMEGA * math.cos(L)
+    tau = t_end - t_avg
+    r3 = math.sqrt(3.0)
+    tilt_q = 0.5 * r3 * scene.accel_weight * tv_v + 0.5 * r3 * scene.gyro_weight * tv_s
+    tilt_tr = 2 * phi0 * math.exp(-zeta * w * (t_end - t_fine))
+    head_q = (r3 * scene.gyro_weight + 2 * tilt_q) / (tau * oc) + abs(math.tan(L)) * tilt_q
+    head_tr = 2 * (w * phi0 + 2 * oc) * math.exp(-zeta * w * (t_avg - t_fine)) / (zeta * w * tau * oc)
+    phimax = float(np.max(np.abs(phi)))
+    tilt = tilt_q + tilt_tr + rel * float(np.max(np.abs(phi[:2]))) + 3 * phimax ** 2
+    heading = head_q + head_tr + rel * abs(float(phi[2])) + 3 * phimax ** 2
+    why = (f"tilt: quantisation {tilt_q:.2e} + transient {tilt_tr:.2e}; heading: quantisation {head_q:.2e} "
+           f"+ transient {head_tr:.2e} + relative {rel:.1e}")
+    return Tolerance(tilt, heading, why)
