@@ -68,35 +68,42 @@ class BaseMotion:
         t = np.asarray(t, dtype=float)
         return self.sway_amp * self.sway_w * np.cos(np.multiply.outer(t, self.sway_w))
 
-    def _body_vectors(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(omega_ib_b, f_ib_b without vibration)`` at times t under sway, elementwise.
+    def _body_vectors(self, t: np.ndarray, sin_arg: np.ndarray | None = None,
+                      cos_arg: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(omega_ib_b, f_ib_b without vibration)`` at times t under sway, elementwise
+        (``sin_arg``, ``cos_arg``: ``sin``/``cos`` of ``w_sway t`` if the caller has them).
 
         ``C_b_n.T v = Ry(-roll) Rx(-pitch) Rz(heading) v`` applied to ``omega_ie_n`` and ``g_n``,
         plus ``omega_nb_b = [h' sr cp + p' cr, r' - h' sp, -h' cr cp + p' sr]`` (r, p, h = roll,
         pitch, heading; s, c = sin, cos), i.e. :func:`emulator.rotation.omega_nb_b_from_euler_rates`
         written out (the tests check one against the other and against finite differences).
         """
-        arg = np.multiply.outer(t, self.sway_w)
-        e = self.euler0 + self.sway_amp * np.sin(arg)
-        rates = self.sway_amp * self.sway_w * np.cos(arg)
+        if sin_arg is None:
+            arg = np.multiply.outer(t, self.sway_w)
+            sin_arg, cos_arg = np.sin(arg), np.cos(arg)
+        e = self.euler0 + self.sway_amp * sin_arg
+        rates = (self.sway_amp * self.sway_w) * cos_arg
         sr, cr = np.sin(e[..., 0]), np.cos(e[..., 0])
         sp, cp = np.sin(e[..., 1]), np.cos(e[..., 1])
         sh, ch = np.sin(e[..., 2]), np.cos(e[..., 2])
         r_dot, p_dot, h_dot = rates[..., 0], rates[..., 1], rates[..., 2]
-        out = []
-        for v in (self.omega_ie_n, self.g_n):
-            # Rz(heading) v
-            a0 = ch * v[0] - sh * v[1]
-            a1 = sh * v[0] + ch * v[1]
-            a2 = v[2]
-            # Rx(-pitch)
-            b1 = cp * a1 + sp * a2
-            b2 = -sp * a1 + cp * a2
-            # Ry(-roll)
-            out.append(np.stack([cr * a0 - sr * b2, b1, sr * a0 + cr * b2], axis=-1))
-        w_ie_b, f_b = out
-        w_nb_b = np.stack([h_dot * sr * cp + p_dot * cr, r_dot - h_dot * sp, -h_dot * cr * cp + p_dot * sr], axis=-1)
-        return w_nb_b + w_ie_b, f_b
+        # omega_ie_n = [0, w_N, w_U]: Rz(heading) v = [-sh w_N, ch w_N, w_U]
+        w_n, w_u = self.omega_ie_n[1], self.omega_ie_n[2]
+        a0 = -sh * w_n
+        a1 = ch * w_n
+        b1 = cp * a1 + sp * w_u  # Rx(-pitch)
+        b2 = cp * w_u - sp * a1
+        out = np.empty(e.shape)
+        out[..., 0] = cr * a0 - sr * b2 + h_dot * sr * cp + p_dot * cr  # Ry(-roll), plus omega_nb_b
+        out[..., 1] = b1 + r_dot - h_dot * sp
+        out[..., 2] = sr * a0 + cr * b2 - h_dot * cr * cp + p_dot * sr
+        # g_n = [0, 0, g]: heading drops out, C_b_n.T g_n = g [-sr cp, sp, cr cp]
+        g = self.g_n[2]
+        f_b = np.empty(e.shape)
+        f_b[..., 0] = -g * sr * cp
+        f_b[..., 1] = g * sp
+        f_b[..., 2] = g * cr * cp
+        return out, f_b
 
     def omega_ib_b(self, t: np.ndarray) -> np.ndarray:
         """Instantaneous ``omega_ib_b`` at times t, (..., 3) rad/s."""
@@ -132,7 +139,13 @@ class BaseMotion:
             t_mid = (k - 0.5) * dt
             t_nodes = t_mid[:, None] + (0.5 * dt) * _GL_NODES[None, :]  # (n, 4)
             w = (0.5 * dt) * _GL_WEIGHTS
-            w_b, f_b = self._body_vectors(t_nodes)
+            # sin/cos of w t at the nodes by angle addition from the interval midpoint
+            # (exact to rounding; two transcendental calls per sample instead of eight)
+            a_mid = np.multiply.outer(t_mid, self.sway_w)[:, None, :]  # (n, 1, 3)
+            off = np.multiply.outer((0.5 * dt) * _GL_NODES, self.sway_w)[None, :, :]  # (1, 4, 3)
+            s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
+            s_off, c_off = np.sin(off), np.cos(off)
+            w_b, f_b = self._body_vectors(t_nodes, s_mid * c_off + c_mid * s_off, c_mid * c_off - s_mid * s_off)
             dtheta = np.einsum("nqi,q->ni", w_b, w)
             dv = np.einsum("nqi,q->ni", f_b, w)
         if self.has_vibration:

@@ -162,6 +162,7 @@ class Transmitter:
         cycle), timestamped with the sample time ``t_s`` (the IMU time base), faults applied."""
         k = int(self._rows(chunk)[0][i])
         t = self._cache[1][i]
+        self.samples += 1
         frames = self.encoder.encode_stream(SAMPLE_STREAM, self.sample_signals(chunk, i), timestamp=t)
         if k % self.status_every == 0:
             frames += self.encoder.encode_stream(STATUS_STREAM, self.status_signals(chunk, i), timestamp=t)
@@ -208,14 +209,13 @@ class Transmitter:
         return sent
 
     def send_sample(self, chunk: ImuChunk, i: int, deadline: float | None = None) -> int:
-        """``send(frames_for_sample(chunk, i), deadline)``, counting the sample."""
-        n = self.send(self.frames_for_sample(chunk, i), deadline)
-        self.samples += 1
-        return n
+        """``send(frames_for_sample(chunk, i), deadline)``: the lock-step step in one call."""
+        return self.send(self.frames_for_sample(chunk, i), deadline)
 
     @property
     def stats(self) -> TxStats:
-        """Cumulative counts (lateness fields are those of the last paced run, 0 otherwise)."""
+        """Cumulative counts: ``samples`` turned into frames, frames that went out through
+        :meth:`send`, drops and retries (lateness fields: the last paced run, 0 otherwise)."""
         h = getattr(self, "_last_hist", None) or LatenessHistogram()
         return TxStats(samples=self.samples, frames_sent=self.frames_sent, tx_drops=self.tx_drops,
                        tx_retries=self.tx_retries, lateness_p50_s=h.quantile(0.5), lateness_p99_s=h.quantile(0.99),
@@ -266,7 +266,6 @@ class Transmitter:
                     t_first = now
                 t_last = now
                 self.send(self.frames_for_sample(chunk, i), deadline=due + period)
-                self.samples += 1
                 done += 1
         self._last_hist = hist
         self._last_mean_period = (t_last - t_first) / (done - 1) if done > 1 else 0.0

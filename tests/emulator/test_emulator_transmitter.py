@@ -54,7 +54,7 @@ def test_frames_decode_to_the_encoded_counts_over_the_virtual_bus(layout):
     checker = contract.checker()
     n_sample_msgs = len(contract.streams["imu_sample"])
     assert len(frames) == 200 * n_sample_msgs + 200 // 40  # 400 Hz, status every 100 ms
-    assert tx.frames_sent == len(frames) and tx.tx_drops == 0
+    assert tx.frames_sent == len(frames) and tx.tx_drops == 0 and tx.stats.samples == 200
     got = {}  # k mod 65536 -> merged signals of the imu_sample stream
     status = []
     for fr in frames:
