@@ -2,7 +2,7 @@
 
     imu-emulator --config imu.json -i socketcan -c vcan0 [--speed 1.0] [--duration S]
                  [--layout classic|fd] [-b BITRATE] [--fd] [--seed N] [--start-delay S]
-                 [--summary FILE]
+                 [--summary FILE] [--ready-file FILE]
 
 ``--config`` is the JSON of :meth:`emulator.ImuConfig.to_dict` (the bench writes it from a
 scenario; the emulator cannot read scenarios, which belong to the bench). The bus flags are
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -82,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-delay", type=_float_arg("--start-delay", minimum=0.0, inclusive=True), default=0.0,
                    metavar="S", help="wall seconds to wait before power-on (let receivers start)")
     p.add_argument("--summary", default=None, metavar="FILE.json", help="also write the summary as JSON")
+    p.add_argument("--ready-file", default=None, metavar="FILE",
+                   help="create this file once the bus is open and signals are handled (just before power-on)")
     return p
 
 
@@ -166,6 +169,13 @@ def _run(args) -> int:
         except (ConfigError, dbc.DbcError) as err:
             raise UsageError(str(err)) from err
         gen = ImuGenerator(config, np.random.default_rng(seed))
+        if args.ready_file:
+            try:
+                tmp = Path(args.ready_file + ".tmp")
+                tmp.write_text(f"{seed}\n")
+                os.replace(tmp, args.ready_file)  # atomic: a reader never sees it half written
+            except OSError as err:
+                raise UsageError(f"--ready-file {args.ready_file}: cannot write: {err.strerror or err}") from err
         if args.start_delay > 0:
             stop.wait(args.start_delay)
         if stop.is_set():

@@ -111,14 +111,18 @@ def test_errors_are_one_line_with_status_2(tmp_path, capsys, args, text):
 def test_sigterm_stops_cleanly_with_a_summary(tmp_path):
     cfg = _write_cfg(tmp_path)
     summary = tmp_path / "s.json"
+    ready = tmp_path / "ready"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "emulator.cli", "--config", str(cfg), "-i", "virtual", "-c", "sig",
-                          "--seed", "1", "--summary", str(summary)],
+                          "--seed", "1", "--summary", str(summary), "--ready-file", str(ready)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=str(ROOT))
     try:
-        # wait until it is sending (the summary file appears only at the end, so poll the clock):
-        # importing numpy, python-can and cantools takes well under 10 s even on a loaded machine
-        time.sleep(1.5)
+        # the ready file appears once the signal handlers are in place; then let it send a while
+        t_end = time.monotonic() + 60
+        while not ready.exists() and p.poll() is None and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert ready.exists() and ready.read_text().strip() == "1"
+        time.sleep(0.3)
         assert p.poll() is None, p.stderr.read()
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=20)
