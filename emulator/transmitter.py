@@ -180,28 +180,26 @@ class Transmitter:
 
     def send(self, frames: Sequence[can.Message], deadline: float | None = None) -> int:
         """Send frames in order; returns how many went out. A failed send is retried until
-        ``deadline`` (a ``clock.monotonic()`` time; ``None``: ``retry_timeout_s`` after the first
-        failure), then counted in ``tx_drops``."""
+        ``deadline`` (a ``clock.monotonic()`` time; ``None``: ``retry_timeout_s`` after the
+        frame's first attempt), then counted in ``tx_drops``. ``bus.send`` gets the time left
+        as its timeout, so a blocking interface never waits past the deadline either."""
         sent = 0
         clock = self.clock
         for frame in frames:
-            dl = deadline
+            now = clock.monotonic()
+            dl = deadline if deadline is not None else now + self.retry_timeout_s
             while True:
                 try:
-                    if dl is None:
-                        self.bus.send(frame, timeout=self.retry_timeout_s)
-                    else:
-                        self.bus.send(frame, timeout=max(0.0, dl - clock.monotonic()))
+                    self.bus.send(frame, timeout=max(0.0, dl - now))
                 except _SEND_ERRORS as err:
                     now = clock.monotonic()
-                    if dl is None:
-                        dl = now + self.retry_timeout_s
                     if now >= dl:
                         self.tx_drops += 1
                         self.last_error = f"{type(err).__name__}: {err}"
                         break
                     self.tx_retries += 1
                     clock.sleep(min(self.retry_interval_s, dl - now))
+                    now = clock.monotonic()
                     continue
                 self.frames_sent += 1
                 sent += 1

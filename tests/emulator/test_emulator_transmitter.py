@@ -3,6 +3,7 @@ python-can's virtual bus), status cycle, fault hook, transmit-queue-full retry a
 
 import itertools
 import math
+import time
 
 import can
 import numpy as np
@@ -247,9 +248,15 @@ def test_virtual_bus_with_a_full_receive_queue_is_a_counted_drop():
     try:
         cfg = _cfg()
         chunk = generate(cfg, np.random.default_rng(0), 1)
-        tx = Transmitter(tx_bus, dbc.load("classic"), cfg, retry_timeout_s=0.01, retry_interval_s=1e-3)
+        tx = Transmitter(tx_bus, dbc.load("classic"), cfg, retry_timeout_s=0.05, retry_interval_s=1e-3)
+        t0 = time.monotonic()
         n = tx.send(tx.frames_for_sample(chunk, 0))
+        elapsed = time.monotonic() - t0
     finally:
         tx_bus.shutdown()
         rx.shutdown()
-    assert n == 3 and tx.frames_sent == 3 and tx.tx_drops == 3 and tx.tx_retries > 0
+    assert n == 3 and tx.frames_sent == 3 and tx.tx_drops == 3
+    assert "CanOperationError" in tx.last_error
+    # each of the 3 dropped frames waited out its 50 ms (the virtual bus blocks in put() for the
+    # timeout it is given); an upper bound generous for a loaded machine
+    assert 3 * 0.05 <= elapsed < 3 * 0.05 + 2.0
