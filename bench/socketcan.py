@@ -234,7 +234,10 @@ def native_up(channels: Sequence[str] = DEFAULT_CHANNELS, *, host: HostEnv | Non
                 raise SocketCANUnavailable(f"ip link add dev {ch} type vcan: "
                                            f"{_first_line(r.stderr) or f'exit status {r.returncode}'}")
             created.append(ch)
-        for args in (["mtu", str(CANFD_MTU)], ["txqueuelen", str(TXQUEUELEN)], ["up"]):
+        steps = [["mtu", str(CANFD_MTU)], ["txqueuelen", str(TXQUEUELEN)], ["up"]]
+        if info is not None and "UP" in (info.get("flags") or ()):
+            steps.insert(0, ["down"])  # the kernel refuses an MTU change on a running interface (EBUSY)
+        for args in steps:
             r = host.run(["ip", "link", "set", "dev", ch, *args])
             if r.returncode != 0:
                 raise SocketCANUnavailable(f"ip link set dev {ch} {' '.join(args)}: "

@@ -89,11 +89,13 @@ class FakeNet:
             if not self.is_root:
                 return res(2, err="RTNETLINK answers: Operation not permitted")
             if argv[5] == "mtu":
+                if link["up"]:
+                    return res(2, err="RTNETLINK answers: Device or resource busy")
                 link["mtu"] = int(argv[6])
             elif argv[5] == "txqueuelen":
                 link["qlen"] = int(argv[6])
-            elif argv[5] == "up":
-                link["up"] = True
+            elif argv[5] in ("up", "down"):
+                link["up"] = argv[5] == "up"
             return res()
         if argv[:4] == ["ip", "link", "delete", "dev"]:
             if argv[4] not in self.links:
@@ -124,8 +126,10 @@ def test_native_up_is_idempotent_and_reports_only_what_it_created(tmp_path):
     assert not any(c[:5] == ["ip", "link", "set", "dev", "vcan0"] for c in net.calls), "a ready vcan0 is left alone"
 
 
-def test_native_up_fixes_an_existing_vcan_with_classic_mtu(tmp_path):
-    net = FakeNet(tmp_path, links={"vcan0": "vcan"})  # mtu 16, down: as `ip link add` leaves it
+@pytest.mark.parametrize("was_up", [False, True])
+def test_native_up_fixes_an_existing_vcan_with_classic_mtu(tmp_path, was_up):
+    net = FakeNet(tmp_path, links={"vcan0": "vcan"})  # mtu 16: as `ip link add` leaves it
+    net.links["vcan0"]["up"] = was_up  # the kernel refuses an MTU change while up: it must go down first
     assert sc.native_up(("vcan0",), host=net.host()) == []
     assert net.links["vcan0"]["mtu"] == 72 and net.links["vcan0"]["up"]
 
