@@ -99,7 +99,13 @@ class _Sensor:
             inc = np.empty((n, 3))
             inc[:] = row
         else:
-            inc = true_inc @ self.gain.T if not self.identity_gain else np.array(true_inc, dtype=float)
+            if self.identity_gain:
+                inc = np.array(true_inc, dtype=float)
+            else:
+                # elementwise, not matmul: BLAS may round a row differently depending on where it
+                # sits in the matrix, and the counts must not depend on the chunking
+                G = self.gain
+                inc = true_inc[:, 0:1] * G[:, 0] + true_inc[:, 1:2] * G[:, 1] + true_inc[:, 2:3] * G[:, 2]
             inc += self.bias_dt
         if self.has_warmup:
             inc += warmup_integral(self.warmup, self.warmup_tau_s, self.warmup_form, t0, self.dt)

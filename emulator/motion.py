@@ -146,8 +146,9 @@ class BaseMotion:
             s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
             s_off, c_off = np.sin(off), np.cos(off)
             w_b, f_b = self._body_vectors(t_nodes, s_mid * c_off + c_mid * s_off, c_mid * c_off - s_mid * s_off)
-            dtheta = np.einsum("nqi,q->ni", w_b, w)
-            dv = np.einsum("nqi,q->ni", f_b, w)
+            # weighted node sums written out (a fixed summation order whatever the chunk size)
+            dtheta = w_b[:, 0] * w[0] + w_b[:, 1] * w[1] + w_b[:, 2] * w[2] + w_b[:, 3] * w[3]
+            dv = f_b[:, 0] * w[0] + f_b[:, 1] * w[1] + f_b[:, 2] * w[2] + f_b[:, 3] * w[3]
         if self.has_vibration:
             t_mid = (k - 0.5) * dt
             arg = np.multiply.outer(t_mid, self.vib_w)

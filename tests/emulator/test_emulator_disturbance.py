@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import pytest
 
 import emu_testref as ref
 from emulator import Disturbance, ImuConfig, generate

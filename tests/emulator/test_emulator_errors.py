@@ -122,7 +122,6 @@ def test_gauss_markov_interval_variance_and_correlation_match_the_ou_closed_form
     rate, tau, sigma = 400.0, 0.05, 1e-3
     dt = 1 / rate
     n = 400_000  # 1000 s = 20000 tau
-    T = n * dt
     q = sigma * dt / 1e4
     cfg = ImuConfig(latitude_rad=LAT, rate_hz=rate, gyro_weight_rad=q,
                     gyro=GyroErrors(gm_sigma_rad_per_s=sigma, gm_tau_s=tau))
