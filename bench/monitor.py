@@ -28,13 +28,14 @@ def wrap_pi(a: float) -> float:
 
 
 def azimuth_from_control_rates(w_E_c: float, w_N_c: float) -> float:
-    """Azimuth of the computed frame implied by its horizontal control rates (paper eq 22).
+    """Azimuth of the computed frame's North axis (clockwise from true North) from its control rates.
 
-    The control rates carry the horizontal Earth rate, which points North with magnitude
-    Omega cos L. A computed frame turned by psi about its vertical (c = Rz(psi) n) sees it as
-    (w_E_c, w_N_c) = Omega cos L (sin psi, cos psi): psi = atan2(w_E_c, w_N_c).
+    In steady state the horizontal control rates carry the horizontal Earth rate, which points
+    true North with magnitude Omega cos L (paper eq 22). The computed frame's East and North axes
+    at azimuth alpha are (cos a, -sin a) and (sin a, cos a) in ENU, so the control rates are
+    Omega cos L (-sin alpha, cos alpha): alpha = atan2(-w_E_c, w_N_c).
     """
-    return math.atan2(w_E_c, w_N_c)
+    return math.atan2(-w_E_c, w_N_c)
 
 
 @dataclass
@@ -217,7 +218,7 @@ class Monitor:
         if diag is not None:
             w_E, w_N = diag["CtrlRateE"], diag["CtrlRateN"]
             if averaged and self._avg_n:
-                # the published heading uses the averaged control rates; swap in the instantaneous ones
+                # the published heading is yaw in c + alpha(averaged rates); swap in alpha(instantaneous rates)
                 psi_avg = azimuth_from_control_rates(self._avg_sum[0] / self._avg_n, self._avg_sum[1] / self._avg_n)
                 heading_inst = heading - psi_avg + azimuth_from_control_rates(w_E, w_N)
         tr, tp, th = self.truth_at(k)

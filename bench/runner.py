@@ -149,31 +149,37 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
                 truth.add(chunk)
                 truth_writer.write_chunk(chunk)
                 recv = dut_bus.recv
+                rec_frame = recorder.on_frame
+                mon_frame = monitor.on_frame
                 for i in range(len(chunk.k)):
                     t = float(chunk.t_s[i])
-                    for frame in tx.frames_for_sample(chunk, i):
+                    frames = tx.frames_for_sample(chunk, i)
+                    for frame in frames:
                         imu_bus.send(frame)
-                        imu_sent += 1
+                    imu_sent += len(frames)
+                    # the virtual bus delivers synchronously: exactly these frames wait on the DUT's bus
+                    for _ in range(len(frames)):
+                        m = recv(0)
+                        rec_frame(m)
+                        mon_frame(m)
+                        if shim is not None:
+                            shim.on_frame(m, t)
                     if shim is not None:
-                        # deliver what the DUT's bus received, then let the DUT run its tick
-                        m = recv(0)
-                        while m is not None:
-                            recorder.on_frame(m)
-                            monitor.on_frame(m)
-                            if m.is_rx:
-                                shim.on_frame(m, t)
+                        # the DUT's own INS frames come back on its bus (receive_own_messages)
+                        for _ in range(len(shim.tick(t))):
                             m = recv(0)
-                        shim.tick(t)
-                    m = recv(0)
-                    while m is not None:
-                        recorder.on_frame(m)
-                        monitor.on_frame(m)
-                        m = recv(0)
-                    # the emulator's bus receives the INS frames too; nobody reads them there
-                    while imu_bus.recv(0) is not None:
-                        pass
+                            rec_frame(m)
+                            mon_frame(m)
                     if stop.stopped:
                         break
+                # nothing else may be pending; the emulator's bus also receives the INS frames, unread
+                m = recv(0)
+                while m is not None:
+                    rec_frame(m)
+                    mon_frame(m)
+                    m = recv(0)
+                while imu_bus.recv(0) is not None:
+                    pass
                 done += len(chunk.k)
                 progress.update(len(chunk.k))
             if stop.stopped:

@@ -15,6 +15,7 @@ from typing import Iterable, Mapping
 import can
 
 from dbc.contract import Contract, MessageSpec
+from dbc.crc import J1850_TABLE
 from dbc.errors import EncodeError
 
 
@@ -69,7 +70,7 @@ class _Compiled:
     """Per-message tables for the fast path."""
 
     __slots__ = ("spec", "fields", "counter_shift", "counter_mask", "crc_shift", "crc_mask", "modulus",
-                 "crc_byte", "crc_len", "data_id", "compute", "length", "payload")
+                 "crc_byte", "crc_len", "data_id", "compute", "length", "payload", "p11_pre", "body_idx")
 
     def __init__(self, spec: MessageSpec):
         self.spec = spec
@@ -92,6 +93,22 @@ class _Compiled:
         self.data_id = e.data_id
         self.compute = e.profile.compute
         self.length = spec.length
+        # the P11 CRC starts with the two Data ID bytes: precompute that prefix once
+        self.body_idx = tuple(i for i in range(spec.length) if not self.crc_byte <= i < self.crc_byte + self.crc_len)
+        self.p11_pre = None
+        if e.profile.name == "P11":
+            t = J1850_TABLE
+            self.p11_pre = t[t[self.data_id & 0xFF] ^ ((self.data_id >> 8) & 0xFF)]
+
+    def crc_of(self, data) -> int:
+        pre = self.p11_pre
+        if pre is not None:
+            t = J1850_TABLE
+            c = pre
+            for i in self.body_idx:
+                c = t[c ^ data[i]]
+            return c
+        return self.compute(bytes(data[: self.crc_byte]) + bytes(data[self.crc_byte + self.crc_len:]), self.data_id)
 
 
 class Encoder:
@@ -140,9 +157,7 @@ class Encoder:
         if advance:
             self._counters[name] = (counter + 1) % c.modulus
         raw |= (counter & c.counter_mask) << c.counter_shift
-        data = raw.to_bytes(c.length, "little")
-        crc = c.compute(data[: c.crc_byte] + data[c.crc_byte + c.crc_len:], c.data_id)
-        raw |= crc << c.crc_shift
+        raw |= c.crc_of(raw.to_bytes(c.length, "little")) << c.crc_shift
         return raw.to_bytes(c.length, "little")
 
     def encode(self, name: str, signals: Mapping[str, float], *, timestamp: float = 0.0,
@@ -201,9 +216,7 @@ class Checker:
         if data is None or len(data) != c.length or bool(frame.is_fd) != spec.is_fd:
             return Check(Status.WRONG_LENGTH, spec)
         raw = int.from_bytes(data, "little")
-        crc = (raw >> c.crc_shift) & c.crc_mask
-        body = bytes(data[: c.crc_byte]) + bytes(data[c.crc_byte + c.crc_len:])
-        if c.compute(body, c.data_id) != crc:
+        if c.crc_of(data) != (raw >> c.crc_shift) & c.crc_mask:
             return Check(Status.BAD_CRC, spec)
         counter = (raw >> c.counter_shift) & c.counter_mask
         signals = decode_signals(c, raw)
@@ -230,8 +243,7 @@ class Checker:
             return None
         data = frame.data
         raw = int.from_bytes(data, "little")
-        body = bytes(data[: c.crc_byte]) + bytes(data[c.crc_byte + c.crc_len:])
-        if c.compute(body, c.data_id) != (raw >> c.crc_shift) & c.crc_mask:
+        if c.crc_of(data) != (raw >> c.crc_shift) & c.crc_mask:
             return None
         return decode_signals(c, raw)
 

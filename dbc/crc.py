@@ -29,6 +29,7 @@ def _table16(poly: int) -> tuple[int, ...]:
 
 
 _J1850 = _table8(0x1D)
+J1850_TABLE = _J1850  # for the codec's precomputed-prefix fast path
 _H2F = _table8(0x2F)
 _CCITT = _table16(0x1021)
 
