@@ -154,12 +154,13 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
                 for i in range(len(chunk.k)):
                     t = float(chunk.t_s[i])
                     frames = tx.frames_for_sample(chunk, i)
-                    for frame in frames:
-                        imu_bus.send(frame)
+                    tx.send(frames)  # retries a full queue to the deadline, counts drops
                     imu_sent += len(frames)
                     # the virtual bus delivers synchronously: exactly these frames wait on the DUT's bus
                     for _ in range(len(frames)):
                         m = recv(0)
+                        if m is None:  # a frame the transmitter had to drop
+                            break
                         rec_frame(m)
                         mon_frame(m)
                         if shim is not None:
@@ -168,6 +169,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
                         # the DUT's own INS frames come back on its bus (receive_own_messages)
                         for _ in range(len(shim.tick(t))):
                             m = recv(0)
+                            if m is None:
+                                break
                             rec_frame(m)
                             mon_frame(m)
                     if stop.stopped:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from bench.errors import ScenarioError
+
 ARCSEC = math.pi / (180.0 * 3600.0)  # rad per arcsec
 DPH = math.pi / (180.0 * 3600.0)  # rad/s per deg/h
 DPRH = math.pi / 180.0 / 60.0  # rad/sqrt(s) per deg/sqrt(h)
@@ -29,6 +31,16 @@ def run_end_s(scenario) -> float:
 
 
 def imu_config(scenario):
+    """The emulator's ImuConfig; an inconsistent scenario raises ScenarioError naming the field."""
+    import emulator
+
+    try:
+        return _imu_config(scenario)
+    except emulator.ConfigError as err:
+        raise ScenarioError(f"{scenario.name}: emulator: {err}") from err
+
+
+def _imu_config(scenario):
     import emulator
 
     s = scenario
@@ -70,6 +82,16 @@ def imu_config(scenario):
 
 
 def shim_config(scenario):
+    """The DUT shim's ShimConfig; an inconsistent scenario raises ScenarioError naming the field."""
+    import dut_shim
+
+    try:
+        return _shim_config(scenario)
+    except dut_shim.ConfigError as err:
+        raise ScenarioError(f"{scenario.name}: dut shim: {err}") from err
+
+
+def _shim_config(scenario):
     import dut_shim
 
     s = scenario
