@@ -134,10 +134,14 @@ class StreamMonitor:
             if due > self.window + 1:  # a stalled caller: the window only holds `window` entries
                 self._checks_done = target - (self.window + 1)
                 due = self.window + 1
-        for _ in range(max(0, due)):
+        for i in range(max(0, due)):
             self._checks_done += 1
-            results = self._pending or [NONEWDATA]  # counts as neither OK nor ERROR
-            self._pending = []
+            # what was recorded since the last tick belongs to the latest of the due checks;
+            # the earlier ones saw nothing (NONEWDATA counts as neither OK nor ERROR)
+            if i == due - 1 and self._pending:
+                results, self._pending = self._pending, []
+            else:
+                results = [NONEWDATA]
             for r in results:
                 self._push(r)
             self._evaluate(results, now_s)
