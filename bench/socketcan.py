@@ -1181,6 +1181,136 @@ def measure_paced_periods(session: HostSession, *, gap_ms: float = 10.0, count: 
     return period_stats([f[0] for f in parse_candump_log(dump.stdout)], gap_ms)
 
 
+# ============================================================================= scenarios over SocketCAN (benchmark)
+def contract_frame_rate_hz(layout: str, imu_rate_hz: float = 100.0) -> float:
+    """Frames per second on the bus at 1x real time: every contract message at its DBC cycle time,
+    the IMU sample messages at the IMU's rate instead (their DBC cycle time is the 100 Hz one)."""
+    import dbc
+
+    total = 0.0
+    for spec in dbc.load(layout).messages:
+        total += imu_rate_hz if spec.stream == "imu_sample" else 1000.0 / spec.cycle_time_ms
+    return total
+
+
+def run_scenario_over(session: HostSession, scenario: str, out_dir: Path, *, speed: float, duration_s: float,
+                      channel: str | None = None, timeout_s: float | None = None, extra: Sequence[str] = ()
+                      ) -> tuple[subprocess.CompletedProcess, dict | None]:
+    """``imu-bench run SCENARIO -i socketcan -c CH --speed S --duration D`` where the channel lives."""
+    channel = channel or session.channels[0]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    argv = [session.python, "-m", "bench.cli", "run", scenario, "-i", "socketcan", "-c", channel, "--speed",
+            repr(float(speed)), "--duration", repr(float(duration_s)), "--out", str(out_dir / "run"), "--json",
+            str(out_dir / "result.json"), "--quiet", "--no-plot", *extra]
+    r = session.run(argv, timeout_s=timeout_s if timeout_s is not None else duration_s / speed + 180.0)
+    return r, _read_json(out_dir / "result.json")
+
+
+def run_sustained(result: Mapping | None) -> tuple[bool, str]:
+    """Whether a paced run lost nothing and kept its pace, and if not, why."""
+    if result is None:
+        return False, "no result.json"
+    f = result.get("frames") or {}
+    bad = {k: f.get(k) for k in ("imu_samples_lost", "crc_errors", "counter_errors", "bench_imu_samples_missing")
+           if f.get(k)}
+    dut = result.get("dut_counters") or {}
+    bad.update({f"dut.{k}": dut[k] for k in ("imu_samples_lost", "e2e_frames_lost", "imu_samples_incomplete")
+                if dut.get(k)})
+    tx = (result.get("run") or {}).get("tx") or {}
+    if tx.get("tx_drops"):
+        bad["tx_drops"] = tx["tx_drops"]
+    if tx.get("lateness_p99_s") is not None and tx.get("nominal_period_s"):
+        if tx["lateness_p99_s"] > tx["nominal_period_s"]:  # a sample later than one period: the pace is lost
+            bad["tx_lateness_p99_ms"] = round(tx["lateness_p99_s"] * 1e3, 3)
+    if bad:
+        return False, ", ".join(f"{k} {v}" for k, v in bad.items())
+    return True, f"lateness p99 {tx.get('lateness_p99_s', float('nan')) * 1e3:.2f} ms"
+
+
+def zero_loss_speed(session: HostSession, scenario: str, speeds: Sequence[float], *, duration_s: float,
+                    work_dir: Path, channel: str | None = None,
+                    log: Callable[[float, bool, str, dict | None], None] | None = None) -> float | None:
+    """The highest of the ascending ``speeds`` at which :func:`run_sustained` holds (stops at the first that fails)."""
+    best = None
+    for speed in speeds:
+        r, res = run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
+                                   duration_s=duration_s, channel=channel)
+        ok, why = run_sustained(res) if r.returncode in (0, 1) else (False, _first_line(r.stderr) or str(r.returncode))
+        if log is not None:
+            log(speed, ok, why, res)
+        if not ok:
+            break
+        best = speed
+    return best
+
+
+def emulator_periods(session: HostSession, scenario: str, work_dir: Path, *, duration_s: float = 5.0,
+                     channel: str | None = None, message: str = "IMU_GYRO_X") -> PeriodStats:
+    """Receive periods (``candump -L``) of one IMU message of the emulator's paced transmitter at 1x."""
+    import dbc
+
+    channel = channel or session.channels[0]
+    layout = "fd" if message == "IMU_SAMPLE" else "classic"
+    spec = dbc.load(layout).spec(message)
+    dump = session.spawn(["candump", "-L", f"{channel},{spec.frame_id:03X}:7FF"])
+    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
+    try:
+        r, res = run_scenario_over(session, scenario, Path(work_dir) / "periods", speed=1.0, duration_s=duration_s,
+                                   channel=channel)
+    finally:
+        dump.stop(10.0)
+    if r.returncode not in (0, 1):
+        raise SocketCANUnavailable(f"imu-bench run {scenario} failed: {_first_line(r.stderr) or r.returncode}")
+    return period_stats([f[0] for f in parse_candump_log(dump.stdout)], spec.cycle_time_ms)
+
+
+def _row(case, name, value, unit, baseline, baseline_value, ratio, target="", note=""):
+    return {"case": case, "name": name, "value": value, "unit": unit, "baseline": baseline,
+            "baseline_value": baseline_value, "ratio": ratio, "target": target, "note": note}
+
+
+def zero_loss_speed_rows(quick: bool) -> list[dict]:
+    """``imu-bench perf`` rows: the paper's scenario over SocketCAN at the highest zero-loss pacing speed
+    (both layouts) against the transport's own zero-loss frame rate, and cangen periods against the
+    emulator's paced transmitter on the same channel, all measured in one provider session."""
+    duration_s = 20.0 if quick else 60.0
+    speeds = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+    rows = []
+    work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-socketcan-"))
+    try:
+        with SocketCANSession(DEFAULT_CHANNELS) as s:
+            where = f"{s.kind}" + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
+            transport = zero_loss_rate(s, (1000, 2000, 3000, 4000, 5000, 6000, 8000, 12000),
+                                       duration_s=2.0 if quick else 3.0, receivers=2)
+            for layout, scenario in (("classic", "paper-fig6-8"), ("fd", "paper-fd")):
+                per_1x = contract_frame_rate_hz(layout)
+                best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout)
+                ceiling = transport / per_1x if transport else None
+                rows.append(_row("6 SocketCAN", f"highest zero-loss pacing speed, {scenario} ({layout}, 100 Hz, "
+                                 f"{per_1x:.0f} frames/s at 1x) over {where}", best, "x real time",
+                                 "python-can sender + 2 receivers, zero-loss frame rate / frames per 1x",
+                                 None if ceiling is None else round(ceiling, 2),
+                                 None if (best is None or not ceiling) else best / ceiling,
+                                 "the tier runs at half of it", "higher is better; speeds probed "
+                                 + ", ".join(f"{v:g}" for v in speeds) + f", {duration_s:g} s of IMU time each"))
+            cg = measure_cangen_periods(s, gap_ms=10.0, count=200 if quick else 500)
+            em = emulator_periods(s, "paper-fig6-8", work, duration_s=3.0 if quick else 6.0)
+            rows.append(_row("6 SocketCAN", f"cangen -g 10 period p99 on {s.channels[0]} ({where})", cg.p99_ms, "ms",
+                             "emulator paced transmitter, IMU_GYRO_X at 100 Hz, p99", em.p99_ms, cg.p99_ms / em.p99_ms,
+                             "", f"cangen mean {cg.mean_ms:.3f} std {cg.std_ms:.3f} max {cg.max_ms:.3f}; emulator mean "
+                             f"{em.mean_ms:.3f} std {em.std_ms:.3f} max {em.max_ms:.3f} ms; lower is better"))
+            rows.append(_row("6 SocketCAN", f"cangen -g 10 mean period on {s.channels[0]}", cg.mean_ms, "ms",
+                             "emulator paced transmitter mean period", em.mean_ms, cg.mean_ms / em.mean_ms, "10 ms",
+                             "closer to 10 is better: cangen sleeps after each send and drifts"))
+            if s.kind == "uml":
+                rows.append(_row("6 SocketCAN", "user-mode Linux boot to channels up", s.boot_time_s, "s", "", None,
+                                 None, "", "lower is better"))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return rows
+
+
 # ============================================================================= guest side
 class _Child:
     def __init__(self, cmd_id: str, run_dir: Path, proc: subprocess.Popen, out, err):
