@@ -169,11 +169,13 @@ def run_lockstep(shim, contract, scene: Scene, n_samples: int, *, k0: int = 1, s
     ks = np.arange(k0, k0 + n_samples)
     counts = scene.counts(ks)
     dt = 1.0 / scene.rate_hz
+    skw = {"dither_raw": 1 if scene.dither_amp else 0}  # the IMU says whether its counts carry dither
+    skw.update(status_kw or {})
     for k, row in zip(ks.tolist(), counts):
         t = k * dt
         frames = enc.encode_stream("imu_sample", sample_signals(k, row), timestamp=t)
         if status_every and k % status_every == 0:
-            frames.append(enc.encode("IMU_STATUS", status_signals(t, **(status_kw or {})), timestamp=t))
+            frames.append(enc.encode("IMU_STATUS", status_signals(t, **skw), timestamp=t))
         if mutate is not None:
             frames = mutate(k, frames)
         for f in frames:
@@ -337,3 +339,66 @@ def tolerance(scene: Scene, *, zeta: float, corner_hz: float, t_fine: float, t_a
     why = (f"tilt: quantisation {tilt_q:.2e} + transient {tilt_tr:.2e}; heading: quantisation {head_q:.2e} "
            f"+ transient {head_tr:.2e} + relative {rel:.1e}")
     return Tolerance(tilt, heading, why)
+
+
+# --------------------------------------------------------------------------------------------
+# A whole alignment and its check against the closed forms
+# --------------------------------------------------------------------------------------------
+
+WIRE_LSB = 1e-8  # Roll/Pitch/Heading resolution on the wire: rounding <= 0.5e-8 per angle, 3 angles
+
+
+def measured_phi(scene: Scene, att: dict) -> np.ndarray:
+    """phi with C_est = (I - [phi x]) C_b_n from a published attitude (antisymmetric part)."""
+    Ce = c_b_n(att["Roll"], att["Pitch"], att["Heading"])
+    M = np.eye(3) - Ce @ scene.C.T
+    A = 0.5 * (M - M.T)
+    return np.array([A[2, 1], A[0, 2], A[1, 0]])
+
+
+def align(scene: Scene, *, initial="coarse", start_s=0.0, coarse_s=10.0, fine_s=20.0, corner_hz=2.0,
+          damping=1 / math.sqrt(2), settle_s=None, given=None, layout="classic", dither=None, status_kw=None):
+    """A full lock-step alignment of `scene`; returns (shim, run, timeline, alignment config)."""
+    import dbc
+    from dut_shim import AlignmentConfig, DitherConfig, Shim, ShimConfig
+
+    contract = dbc.load(layout)
+    al = AlignmentConfig(start_s=start_s, initial=initial, coarse_s=coarse_s if initial == "coarse" else None,
+                         fine_s=fine_s, corner_hz=corner_hz, damping=damping, settle_s=settle_s,
+                         **({} if given is None else dict(zip(("initial_roll_rad", "initial_pitch_rad",
+                                                                 "initial_heading_rad"), given))))
+    cfg = ShimConfig(latitude_rad=scene.lat, rate_hz=scene.rate_hz, gyro_weight_rad=scene.gyro_weight,
+                     accel_weight_mps=scene.accel_weight, alignment=al, dither=dither or DitherConfig())
+    shim = Shim(cfg, contract)
+    tl = Timeline(scene.rate_hz, start_s, al.coarse_duration_s, fine_s, al.settle_duration_s)
+    run = run_lockstep(shim, contract, scene, tl.n_end, status_kw=status_kw)
+    return shim, run, tl, al
+
+
+def check_against_closed_form(scene, shim, run, tl, al, *, phi0, rel=0.0):
+    """Assert the last published attitude matches the closed forms within the derived tolerance."""
+    from dut_shim import AlignState
+
+    last_state, last_att = run.states[-1], run.attitudes[-1]
+    assert last_state["AlignState"] == AlignState.ALIGNED
+    assert last_state["HeadingAveraged"] == 1
+    assert last_att["SampleCounter"] == tl.n_end % 65536 == last_state["SampleCounter"]
+    t_end = tl.n_end / scene.rate_hz
+    phi = expected_phi(scene, al.damping, al.corner_hz, tl.t_avg, t_end)
+    tol = tolerance(scene, zeta=al.damping, corner_hz=al.corner_hz, t_fine=tl.t_fine, t_avg=tl.t_avg,
+                    t_end=t_end, phi=phi, phi0=phi0, rel=rel)
+    got = measured_phi(scene, last_att)
+    err = got - phi
+    assert abs(err[0]) <= tol.tilt + 2 * WIRE_LSB, (got, phi, tol.why)
+    assert abs(err[1]) <= tol.tilt + 2 * WIRE_LSB, (got, phi, tol.why)
+    assert abs(err[2]) <= tol.heading + 2 * WIRE_LSB, (got, phi, tol.why)
+    # the same in the published angles (first-order mapping; 2 % covers the tilt/heading coupling
+    # of a body tilted by <= 0.05 rad)
+    exp = expected_errors(scene, phi)
+    r = last_att["Roll"] - scene.roll
+    p = last_att["Pitch"] - scene.pitch
+    h = wrap_pi(last_att["Heading"] - scene.heading)
+    assert abs(r - exp[0]) <= 1.02 * (tol.tilt + tol.heading * 0.05) + 2 * WIRE_LSB
+    assert abs(p - exp[1]) <= 1.02 * (tol.tilt + tol.heading * 0.05) + 2 * WIRE_LSB
+    assert abs(h - exp[2]) <= 1.02 * (tol.heading + tol.tilt * 0.05) + 2 * WIRE_LSB
+    return got, phi, tol

@@ -12,65 +12,8 @@ import math
 import numpy as np
 import pytest
 
-import dbc
-from dut_helpers import (
-    ARCSEC, DEG_PER_H, OMEGA, UG, Scene, Timeline, c_b_n, expected_errors, expected_phi, run_lockstep, tolerance,
-    wrap_pi,
-)
-from dut_shim import AlignState, AlignmentConfig, ShimConfig, Shim, coarse_dcm, euler_from_dcm
-
-CONTRACT = dbc.load("classic")
-WIRE_LSB = 1e-8  # Roll/Pitch/Heading resolution on the wire: rounding <= 0.5e-8 per angle, 3 angles
-
-
-def measured_phi(scene: Scene, att: dict) -> np.ndarray:
-    """phi with C_est = (I - [phi x]) C_b_n from a published attitude (antisymmetric part)."""
-    Ce = c_b_n(att["Roll"], att["Pitch"], att["Heading"])
-    M = np.eye(3) - Ce @ scene.C.T
-    A = 0.5 * (M - M.T)
-    return np.array([A[2, 1], A[0, 2], A[1, 0]])
-
-
-def align(scene: Scene, *, initial="coarse", start_s=0.0, coarse_s=10.0, fine_s=20.0, corner_hz=2.0,
-          damping=1 / math.sqrt(2), settle_s=None, given=None, layout="classic"):
-    contract = dbc.load(layout)
-    al = AlignmentConfig(start_s=start_s, initial=initial, coarse_s=coarse_s if initial == "coarse" else None,
-                         fine_s=fine_s, corner_hz=corner_hz, damping=damping, settle_s=settle_s,
-                         **({} if given is None else dict(zip(("initial_roll_rad", "initial_pitch_rad",
-                                                                 "initial_heading_rad"), given))))
-    cfg = ShimConfig(latitude_rad=scene.lat, rate_hz=scene.rate_hz, gyro_weight_rad=scene.gyro_weight,
-                     accel_weight_mps=scene.accel_weight, alignment=al)
-    shim = Shim(cfg, contract)
-    tl = Timeline(scene.rate_hz, start_s, al.coarse_duration_s, fine_s, al.settle_duration_s)
-    run = run_lockstep(shim, contract, scene, tl.n_end)
-    return shim, run, tl, al
-
-
-def check_against_closed_form(scene, shim, run, tl, al, *, phi0, rel=0.0):
-    last_state, last_att = run.states[-1], run.attitudes[-1]
-    assert last_state["AlignState"] == AlignState.ALIGNED
-    assert last_state["HeadingAveraged"] == 1
-    assert last_att["SampleCounter"] == tl.n_end % 65536 == last_state["SampleCounter"]
-    t_end = tl.n_end / scene.rate_hz
-    phi = expected_phi(scene, al.damping, al.corner_hz, tl.t_avg, t_end)
-    tol = tolerance(scene, zeta=al.damping, corner_hz=al.corner_hz, t_fine=tl.t_fine, t_avg=tl.t_avg,
-                    t_end=t_end, phi=phi, phi0=phi0, rel=rel)
-    got = measured_phi(scene, last_att)
-    err = got - phi
-    assert abs(err[0]) <= tol.tilt + 2 * WIRE_LSB, (got, phi, tol.why)
-    assert abs(err[1]) <= tol.tilt + 2 * WIRE_LSB, (got, phi, tol.why)
-    assert abs(err[2]) <= tol.heading + 2 * WIRE_LSB, (got, phi, tol.why)
-    # the same in the published angles (first-order mapping; 2 % covers the tilt/heading coupling
-    # of a body tilted by <= 0.05 rad)
-    exp = expected_errors(scene, phi)
-    r = last_att["Roll"] - scene.roll
-    p = last_att["Pitch"] - scene.pitch
-    h = wrap_pi(last_att["Heading"] - scene.heading)
-    assert abs(r - exp[0]) <= 1.02 * (tol.tilt + tol.heading * 0.05) + 2 * WIRE_LSB
-    assert abs(p - exp[1]) <= 1.02 * (tol.tilt + tol.heading * 0.05) + 2 * WIRE_LSB
-    assert abs(h - exp[2]) <= 1.02 * (tol.heading + tol.tilt * 0.05) + 2 * WIRE_LSB
-    return got, phi, tol
-
+from dut_helpers import ARCSEC, DEG_PER_H, OMEGA, UG, Scene, align, c_b_n, check_against_closed_form, wrap_pi
+from dut_shim import AlignState, AlignmentConfig, coarse_dcm
 
 # Error-free counts: several latitudes (both hemispheres), headings in all quadrants, tilts.
 # Expected: the deterministic loop errors only (standing tilt (2 zeta/w) Omega cos L and its
