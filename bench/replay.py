@@ -62,10 +62,10 @@ _CANDUMP_LOOSE = re.compile(r"\([^)]*\)\s+\S+\s+[0-9A-Fa-f]+#(?:#[0-9A-Fa-f])?(?
 
 def _check_candump_line(text: str, complete: bool) -> str | None:
     """Why a candump line cannot be a frame, or None if it can."""
+    if not complete:  # a recorder ends every line: a last line without one was cut short
+        return "truncated line (the file ends in the middle of a frame)"
     m = _CANDUMP_LINE.fullmatch(text)
     if m is None:
-        if not complete:
-            return "truncated line (the file ends in the middle of a frame)"
         loose = _CANDUMP_LOOSE.fullmatch(text)
         if loose is not None and len(loose.group("data")) % 2:
             return "odd number of hex digits in the data (truncated frame?)"
@@ -253,6 +253,11 @@ class LogSource:
                                      f"({type(err).__name__}: {err})") from err
                 self.frames_read += 1
                 yield frame
+            # a cut BLF file ends in the middle of a container, which python-can's reader drops silently
+            size = self.path.stat().st_size
+            if reader.file_size and size < reader.file_size:
+                raise InputError(f"{self.path}: truncated BLF file: its header says {reader.file_size} bytes, "
+                                 f"the file has {size} ({self.frames_read} frames read)")
         finally:
             reader.stop()
 
