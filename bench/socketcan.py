@@ -51,6 +51,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -73,6 +74,9 @@ DEFAULT_MEM_MB = 1024
 DEFAULT_RMEM_BYTES = 4 * 1024 * 1024
 KERNEL_DEFAULT_RMEM_BYTES = 212992  # net.core.rmem_default of Linux 6.1 (the guest's kernel)
 DEFAULT_BOOT_TIMEOUT_S = 90.0
+# A guest owned by a process halts by itself when that process stops renewing its lease (killed,
+# crashed): the host touches spool/lease every LEASE_S / 5, the guest's server checks its age.
+LEASE_S = 15.0
 IFNAMSIZ = 16
 _PROBE_IFACE = "imbprobe0"
 
@@ -544,7 +548,10 @@ class UmlGuest:
             (self.spool / d).mkdir(parents=True, exist_ok=True)
         _atomic_write_json(self.spool / "config.json", {
             "channels": list(self.channels), "modules": [str(m) for m in self.kernel.modules],
-            "rmem_bytes": self.rmem_bytes, "mtu": CANFD_MTU, "txqueuelen": TXQUEUELEN})
+            "rmem_bytes": self.rmem_bytes, "mtu": CANFD_MTU, "txqueuelen": TXQUEUELEN,
+            "lease_s": None if detach else LEASE_S})
+        if not detach:
+            self._start_lease()
         init = self.work_dir / "init.sh"
         pkg_root = str(Path(__file__).resolve().parents[1])
         init.write_text(_INIT_SH.format(spool=_sh_quote(str(self.spool)), python=_sh_quote(self.python),
@@ -582,6 +589,28 @@ class UmlGuest:
         if detach:
             self.proc = None  # leave it running after this process exits
         return self.boot_time_s
+
+    def _start_lease(self) -> None:
+        lease = self.spool / "lease"
+        lease.touch()
+        self._lease_stop = threading.Event()
+
+        def renew() -> None:
+            while not self._lease_stop.wait(LEASE_S / 5):
+                try:
+                    os.utime(lease)
+                except OSError:
+                    return
+
+        self._lease_thread = threading.Thread(target=renew, name="uml-lease", daemon=True)
+        self._lease_thread.start()
+
+    def _stop_lease(self) -> None:
+        stop = getattr(self, "_lease_stop", None)
+        if stop is not None:
+            stop.set()
+            self._lease_thread.join(5.0)
+            self._lease_stop = None
 
     def _boot_failure(self, failed: Path, timeout_s: float) -> str:
         if failed.exists():
@@ -637,6 +666,7 @@ class UmlGuest:
 
     def kill(self) -> None:
         """Kill the UML kernel and its host processes (one process group, ours)."""
+        self._stop_lease()
         if self.pid is None:
             return
         if self.alive():
@@ -1360,8 +1390,18 @@ def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> in
     signal.set_wakeup_fd(wake_w)
     _atomic_write_json(spool / "ready.json", info)
     cmd_dir, sig_dir = spool / "cmd", spool / "sig"
+    lease_s = (_read_json(spool / "config.json") or {}).get("lease_s")
+    next_lease_check = time.monotonic() + 1.0
     stopping = False
     while True:
+        if lease_s and not stopping and time.monotonic() > next_lease_check:
+            next_lease_check = time.monotonic() + 1.0
+            try:
+                age = time.time() - os.stat(spool / "lease").st_mtime
+            except FileNotFoundError:
+                age = math.inf
+            if age > lease_s:  # the owner is gone: stop as if told to
+                (spool / "shutdown").touch()
         for name in sorted(os.listdir(cmd_dir)):
             if not name.endswith(".json"):
                 continue

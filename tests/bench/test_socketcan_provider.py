@@ -328,22 +328,29 @@ def test_xstate_shim_completes_a_short_xstate_regset(tmp_path):
 
 
 # ============================================================================= the guest command server
-@pytest.fixture
-def server_session(tmp_path):
-    """A session whose 'guest' is the command server running on this host (setup skipped)."""
-    work = tmp_path / "work"
+def _start_server(work: Path, config: dict | None = None) -> subprocess.Popen:
     spool = work / "spool"
     for d in ("cmd", "sig", "run"):
         (spool / d).mkdir(parents=True)
+    if config is not None:
+        (spool / "config.json").write_text(json.dumps(config))
     env = dict(os.environ, PYTHONPATH=str(Path(sc.__file__).resolve().parents[1]))
-    proc = subprocess.Popen([sys.executable, "-m", "bench.socketcan", "guest-server", "--spool", str(spool),
-                             "--no-setup"], env=env, start_new_session=True,
-                            stdout=open(work / "server.out", "wb"), stderr=subprocess.STDOUT)
+    with open(work / "server.out", "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "bench.socketcan", "guest-server", "--spool", str(spool),
+                                 "--no-setup"], env=env, start_new_session=True, stdout=out, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 30
     while not (spool / "ready.json").exists():
         assert proc.poll() is None, (work / "server.out").read_text()
         assert time.monotonic() < deadline
         time.sleep(0.01)
+    return proc
+
+
+@pytest.fixture
+def server_session(tmp_path):
+    """A session whose 'guest' is the command server running on this host (setup skipped)."""
+    work = tmp_path / "work"
+    proc = _start_server(work)
     kernel = sc.UmlKernel(Path("/bin/false"), "test", tmp_path, ())
     guest = sc.UmlGuest(kernel, ("vcan0",), work, python=sys.executable)
     guest.proc, guest.pid = proc, proc.pid
@@ -425,6 +432,22 @@ def test_server_shutdown_stops_running_commands(server_session):
     assert (guest.spool / "stopped").exists()
     assert not sc._pid_alive(pid)
     assert not guest.alive()
+
+
+def test_server_stops_itself_when_its_owner_stops_renewing_the_lease(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "spool").mkdir()
+    lease = work / "spool" / "lease"
+    lease.touch()  # renewed once, now, by an owner that then dies
+    proc = _start_server(work, {"lease_s": 2.0})
+    child = sc.UmlGuest(sc.UmlKernel(Path("/bin/false"), "test", tmp_path, ()), ("vcan0",), work,
+                        python=sys.executable)
+    child.proc, child.pid = proc, proc.pid
+    h = child.submit(["sleep", "60"], env=None, cwd=None)
+    # the server checks the lease once a second and stops its commands (SIGTERM) once it is 2 s old
+    assert proc.wait(20) == 0
+    assert (work / "spool" / "stopped").exists() and h.poll() == -signal.SIGTERM
 
 
 def test_a_dead_guest_is_an_error_not_a_hang(server_session):
