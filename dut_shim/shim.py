@@ -146,7 +146,6 @@ class Shim:
         self._w_g = config.gyro_weight_rad
         self._w_a = config.accel_weight_mps
         g = config.gravity
-        self._g = g
         # plausibility bounds on squared per-period rate / specific-force magnitude
         self._max_rate = f.max_rate_rad_s
         self._f_lo = max(0.0, g - f.max_accel_dev_mps2)
@@ -194,7 +193,6 @@ class Shim:
         self._invalid_since_s: float | None = None
         self._valid_since_s: float | None = None
         self._last_fault_event_s: float | None = None
-        self._now_s = 0.0
         self.last_decode_error: str | None = None
         self._k_start_cfg = self.alignment.n_start_min
 
@@ -283,7 +281,6 @@ class Shim:
         """Check one received frame and use it if it is good; never raises on any frame."""
         c = self.counters
         c["frames_received"] += 1
-        self._now_s = now_s
         try:
             r = self._check(frame)
         except Exception as err:  # a frame the codec cannot even look at: discard it, keep the reason
@@ -575,7 +572,6 @@ class Shim:
     # -------------------------------------------------------------------- tick
     def tick(self, now_s: float) -> list[can.Message]:
         """The fixed-tick work: stream supervision, held readings, fault policy, due INS frames."""
-        self._now_s = now_s
         mon = self._mon_imu
         was_valid = mon.state is StreamState.VALID
         mon.tick(now_s)

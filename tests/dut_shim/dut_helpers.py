@@ -144,6 +144,8 @@ def decode_outputs(contract, frames, run: Run) -> None:
     for f in frames:
         r = chk.check(f)
         assert r.usable, r
+        if not r.stream.startswith("ins_"):  # a monitor on a shared bus also sees the IMU's frames
+            continue
         key = (r.stream, r.signals["SampleCounter"])
         rec = parts.setdefault(key, {})
         rec.update(r.signals)
