@@ -193,6 +193,8 @@ def run(args) -> int:
             bus.shutdown()
         sink = f"bus {BusSpec.from_args(args).describe()}"
     st = tf.stats
+    if st.frames_in == 0:
+        raise InputError(f"{src}: no frames to replay" + (" in the --start/--stop window" if args.start or args.stop else ""))
     print(f"replayed {kind} -> {sink}: {stats.line()}")
     if not args.quiet:
         print(f"  frames read {st.frames_in}, sent {st.frames_out}, filtered {st.filtered}, unknown to the DBC "

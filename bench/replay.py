@@ -60,7 +60,7 @@ _CANDUMP_LINE = re.compile(
 _CANDUMP_LOOSE = re.compile(r"\([^)]*\)\s+\S+\s+[0-9A-Fa-f]+#(?:#[0-9A-Fa-f])?(?P<data>[0-9A-Fa-f]*)(?:\s+[RTrt])?\s*")
 
 
-def _check_candump_line(text: str, complete: bool) -> str | None:
+def _check_candump_line(text: str, complete: bool, line_no: int) -> str | None:
     """Why a candump line cannot be a frame, or None if it can."""
     if not complete:  # a recorder ends every line: a last line without one was cut short
         return "truncated line (the file ends in the middle of a frame)"
@@ -100,6 +100,16 @@ def _trc_skippable(text: str) -> bool:
     return text.startswith(";")
 
 
+CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def _check_csv_line(text: str, complete: bool, line_no: int) -> str | None:
+    if line_no == 1 and text.replace(" ", "") != CSV_LOG_HEADER:
+        return (f"not a python-can CSV log (its header is {CSV_LOG_HEADER!r}) nor a stimulus "
+                f"(its first column is 't_s')")
+    return None
+
+
 class _Lines:
     """A text view of a binary file that counts (and optionally validates) the lines it hands out.
 
@@ -108,7 +118,7 @@ class _Lines:
     so that lines a lenient reader skipped can be checked too.
     """
 
-    def __init__(self, path: Path, validate: Callable[[str, bool], str | None] | None = None):
+    def __init__(self, path: Path, validate: Callable[[str, bool, int], str | None] | None = None):
         self.path = path
         self._f = open(path, "rb")
         self._validate = validate
@@ -130,7 +140,7 @@ class _Lines:
             raise InputError(f"{self.path}: line {self.line_no}: not text (undecodable bytes)") from None
         self.line = line
         if self._validate is not None and line.strip():
-            why = self._validate(line.strip(), line.endswith("\n"))
+            why = self._validate(line.strip(), line.endswith("\n"), self.line_no)
             if why is not None:
                 raise InputError(f"{self.path}: line {self.line_no}: {why}: {_snippet(line)}")
         self.since_frame.append((self.line_no, line))
@@ -200,7 +210,7 @@ class LogSource:
         if self.suffix == ".blf":
             yield from self._iter_blf()
             return
-        validate = _check_candump_line if self.suffix == ".log" else None
+        validate = {".log": _check_candump_line, ".csv": _check_csv_line}.get(self.suffix)
         lines = _Lines(self.path, validate)
         self._lines = lines
         reader_cls = {".log": can.CanutilsLogReader, ".asc": can.ASCReader, ".trc": can.TRCReader,
