@@ -1104,7 +1104,7 @@ def judge(scenario: Scenario | str, final_errors: Mapping[str, float], timeline:
                 badst = ~np.isin(names, ("fine", "aligned", "2", "3"))
                 if badst.any():
                     i = int(np.argmax(badst))
-                    reasons.append(f"state {names[i]!r} at t = {ts[i]:.2f} s after the loop had settled "
+                    reasons.append(f"state {str(names[i])!r} at t = {ts[i]:.2f} s after the loop had settled "
                                    f"({int(badst.sum())} rows not FINE/ALIGNED)")
     return Verdict(passed=not reasons, reasons=tuple(reasons), checks=checks, t_final_s=float(t_final_s),
                    timeline_rows_checked=rows, timeline_rows_outside=outside)
