@@ -58,6 +58,21 @@ from dut_shim.config import ShimConfig
 from dut_shim.constants import OMEGA_IE
 
 
+# INS_STATE fault bits (bit values of Shim.fault_bits)
+FAULT_IMU_INVALID = 1
+FAULT_SAMPLE_LOSS = 2
+FAULT_IMPLAUSIBLE = 4
+FAULT_TIMEOUT = 8
+FAULT_IMU_BIT = 16
+FAULT_SIGNALS = (
+    (FAULT_IMU_INVALID, "FaultImuInvalid"),
+    (FAULT_SAMPLE_LOSS, "FaultSampleLoss"),
+    (FAULT_IMPLAUSIBLE, "FaultImplausible"),
+    (FAULT_TIMEOUT, "FaultTimeout"),
+    (FAULT_IMU_BIT, "FaultImuBit"),
+)
+
+
 class AlignState(enum.IntEnum):
     """The alignment state as published in INS_STATE.AlignState."""
 
@@ -243,7 +258,12 @@ class Alignment:
             t[0] += ax; t[1] += ay; t[2] += az
             self._n_coarse_done += 1
             if self._n_coarse_done >= self.n_coarse:
-                self._start_fine(k, coarse_dcm(s, t))
+                try:
+                    c_b_n = coarse_dcm(s, t)
+                except ValueError:  # no gravity or no Earth rate in the sums: dead sensors
+                    self.fault(FAULT_IMPLAUSIBLE)
+                    return
+                self._start_fine(k, c_b_n)
         # FAULT: nothing is processed
 
     def _start_fine(self, n_f: int, c_b_c) -> None:
@@ -329,7 +349,7 @@ class Alignment:
         if self._n_coarse_done > 0:
             try:
                 return euler_from_dcm(coarse_dcm(self._sum_g, self._sum_a))
-            except ValueError:
+            except ValueError:  # degenerate sums (dead sensors): nothing better than the given attitude
                 pass
         return euler_from_dcm(self._given)
 

@@ -50,7 +50,10 @@ from typing import Callable
 import can
 
 import dbc
-from dut_shim.alignment import AlignState, Alignment
+from dut_shim.alignment import (
+    FAULT_IMPLAUSIBLE, FAULT_IMU_BIT, FAULT_IMU_INVALID, FAULT_SAMPLE_LOSS, FAULT_SIGNALS, FAULT_TIMEOUT, AlignState,
+    Alignment,
+)
 from dut_shim.config import ShimConfig
 from dut_shim.dither import DitherStripper, choose_window
 from dut_shim.supervision import StreamMonitor, StreamState
@@ -63,18 +66,6 @@ INS_DIAG = "ins_diag"
 
 SAMPLE_SIGNALS = ("GyroCountX", "GyroCountY", "GyroCountZ", "AccelCountX", "AccelCountY", "AccelCountZ")
 
-FAULT_IMU_INVALID = 1
-FAULT_SAMPLE_LOSS = 2
-FAULT_IMPLAUSIBLE = 4
-FAULT_TIMEOUT = 8
-FAULT_IMU_BIT = 16
-FAULT_SIGNALS = (
-    (FAULT_IMU_INVALID, "FaultImuInvalid"),
-    (FAULT_SAMPLE_LOSS, "FaultSampleLoss"),
-    (FAULT_IMPLAUSIBLE, "FaultImplausible"),
-    (FAULT_TIMEOUT, "FaultTimeout"),
-    (FAULT_IMU_BIT, "FaultImuBit"),
-)
 
 _HALF32 = 1 << 31
 _OK = dbc.Status.OK

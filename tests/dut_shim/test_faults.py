@@ -198,3 +198,18 @@ def test_frames_are_sent_on_the_tx_bus(tmp_path):
     finally:
         tx.shutdown()
         rx.shutdown()
+
+
+def test_dead_accelerometers_fault_the_coarse_alignment_instead_of_crashing():
+    # all-zero accelerometer increments pass the default plausibility (| |f| - g | = g <= 2 g) but
+    # leave the coarse alignment without a vertical: FAULT (Implausible), no exception
+    class Frozen(Scene):
+        def counts(self, k):
+            c = Scene.counts(self, k)
+            c[:, 3:] = 0  # the accelerometer counters never move
+            return c
+
+    shim = make_shim(restart="latch")
+    sim = Sim(shim, scene=Frozen(**SCENE.__dict__))
+    sim.send(int((COARSE_S + 0.5) * RATE))
+    assert shim.state is AlignState.FAULT and shim.fault_bits & FAULT_IMPLAUSIBLE
