@@ -48,6 +48,9 @@ class RunOptions:
     duration_s: float | None = None  # default: the scenario's end
     startup_timeout_s: float = 30.0
     extra_manifest: dict = field(default_factory=dict)
+    # in-process only: build the DUT from (ShimConfig, contract, tx_bus) instead of dut_shim.Shim,
+    # e.g. a deliberately wrong DUT in the tests that prove the verdict can fail
+    shim_factory: object = None
 
 
 class RunInterrupted(BenchError):
@@ -131,7 +134,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "in-process"))
     faults = wiring.faults(scenario, contract, manifest)
     tx = emulator.Transmitter(imu_bus, contract, imu_cfg, faults=faults)
-    shim = dut_shim.Shim(shim_cfg, contract, tx_bus=dut_bus) if opts.dut == "shim" else None
+    make_shim = opts.shim_factory or (lambda cfg, c, bus: dut_shim.Shim(cfg, c, tx_bus=bus))
+    shim = make_shim(shim_cfg, contract, dut_bus) if opts.dut == "shim" else None
     truth = _TruthRing()
     timeline = Timeline()
     monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
@@ -197,7 +201,7 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     monitor.flush()
     dut_counts = wiring.shim_counters(shim) if shim is not None else None
     extra = {"wall_s": wall_s, "realtime_factor": (n_total / rate) / wall_s if wall_s > 0 else math.inf,
-             "imu_sent": imu_sent, "tx": wiring.tx_stats(tx)}
+             "imu_sent": imu_sent, "tx": wiring.tx_stats(tx), "faults_list": faults}
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
 
 
@@ -366,6 +370,7 @@ def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, w
 def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted):
     from bench import oracle
 
+    fault_list = extra.pop("faults_list", None)
     cols = timeline.columns()
     t = cols["t_s"]
     pred = tol = None
@@ -431,7 +436,7 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
         plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
                  marks=paper_marks(scenario))
     manifest.finish("interrupted" if interrupted else "complete", frames_recorded=recorder.frames,
-                    interrupted_by=interrupted, verdict=result["verdict"])
+                    interrupted_by=interrupted, verdict=result["verdict"], faults=wiring.fault_records(fault_list))
     if interrupted:
         raise RunInterrupted(interrupted, out)
     return result
