@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -244,7 +243,7 @@ def _run_exec(args) -> int:
 
 
 def _run_bench(args) -> int:
-    from bench import socketcan
+    from bench import socketcan, socketcan_perf
 
     try:
         rates = [float(r) for r in args.rates.split(",") if r.strip()]
@@ -267,15 +266,15 @@ def _run_bench(args) -> int:
             if s.kind == "native" and rmem is None:
                 break  # native buffers are the host's; nothing to compare
             for fd in (False, True):
-                best = socketcan.zero_loss_rate(s, rates, duration_s=args.duration, receivers=args.receivers, fd=fd,
+                best = socketcan_perf.zero_loss_rate(s, rates, duration_s=args.duration, receivers=args.receivers, fd=fd,
                                                 log=lambda p: print(f"  {label}, {'FD' if p.fd else 'classic'}: "
                                                                     f"{p.rate_hz:.0f}/s -> {p.line()}"))
                 figures[(label, fd)] = best
                 print(f"{s.kind}, {label}, {'CAN FD 64-byte' if fd else 'classic 8-byte'} frames, 1 sender + "
                       f"{args.receivers} receivers: highest zero-loss rate {best or 0:.0f} frames/s")
             if rmem is not None:
-                cg = socketcan.measure_cangen_periods(s, gap_ms=args.gap_ms)
-                py = socketcan.measure_paced_periods(s, gap_ms=args.gap_ms)
+                cg = socketcan_perf.measure_cangen_periods(s, gap_ms=args.gap_ms)
+                py = socketcan_perf.measure_paced_periods(s, gap_ms=args.gap_ms)
                 print(cg.line("cangen -g %g" % args.gap_ms))
                 print(py.line("python-can paced sender (baseline)"))
                 print(f"cangen/paced ratio: mean {cg.mean_ms / py.mean_ms:.3f}, p99 {cg.p99_ms / py.p99_ms:.3f}")

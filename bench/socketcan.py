@@ -9,7 +9,7 @@ Two providers, one API:
   type"), but Debian's ``user-mode-linux`` package ships a Linux kernel that runs as an ordinary
   process, with ``can.ko`` .. ``vcan.ko`` as modules. One guest is booted with the host file
   system as its root (hostfs), loads the CAN modules, creates the channels and runs a small
-  command server (``python -m bench.socketcan guest-server``) that watches a spool directory on
+  command server (``python -m bench.socketcan_guest serve``) that watches a spool directory on
   the shared file system; commands run *inside the guest*, concurrently if wanted, with their
   exit status, stdout and stderr written back to files the host reads. Paths are the same on
   both sides, so the host's venv, source tree and ``/tmp`` work unchanged inside the guest.
@@ -30,24 +30,19 @@ compiled with the host's C compiler) that completes the short XSTATE regset with
 own bytes; it changes nothing where the sizes already agree.
 
 Nothing here reads configuration: the command-line front end is ``bench/cmd_vcan.py``, the
-pytest fixtures are in ``bench/pytest_plugin.py``. Top-level imports are stdlib only, because
-the guest runs this module as its command server before anything else is importable.
+pytest fixtures are in ``bench/pytest_plugin.py``, the guest's side is ``bench/socketcan_guest.py``
+and the measurements (frame rates, periods, scenario pacing) are ``bench/socketcan_perf.py``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import errno as errno_mod
 import hashlib
 import json
-import math
 import os
 import secrets
-import select
 import shutil
 import signal
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -57,6 +52,9 @@ from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from bench.errors import SocketCANUnavailable
+from bench.socketcan_guest import atomic_write_json as _atomic_write_json
+from bench.socketcan_guest import first_line as _first_line
+from bench.socketcan_guest import read_json as _read_json
 
 DEFAULT_CHANNELS = ("vcan0", "vcan1")
 CANFD_MTU = 72  # struct canfd_frame: a CAN FD capable interface
@@ -69,7 +67,7 @@ CAN_MODULES = ("can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan")  # in l
 ARPHRD_CAN = 280
 DEFAULT_MEM_MB = 1024
 # Socket buffers inside the guest: a CAN frame costs about 1 KiB of socket memory (skb truesize),
-# so the default 208 KiB holds ~200 frames, i.e. 0.14 s of the classic layout at 100 Hz. 4 MiB
+# so the default 208 KiB holds ~200 frames, i.e. 0.3 s of the classic layout at 100 Hz. 4 MiB
 # holds ~4000 frames: a receiver that is descheduled for a second loses nothing.
 DEFAULT_RMEM_BYTES = 4 * 1024 * 1024
 KERNEL_DEFAULT_RMEM_BYTES = 212992  # net.core.rmem_default of Linux 6.1 (the guest's kernel)
@@ -94,12 +92,6 @@ def run_host(argv: Sequence[str], *, timeout_s: float = 120.0, env: Mapping[str,
     except subprocess.TimeoutExpired:
         return subprocess.CompletedProcess(list(argv), 124, "", f"{argv[0]}: timed out after {timeout_s} s")
 
-
-def _first_line(text: str) -> str:
-    for line in (text or "").splitlines():
-        if line.strip():
-            return line.strip()
-    return ""
 
 
 # ============================================================================= host facts
@@ -466,7 +458,7 @@ mount -t tmpfs -o mode=1777 tmpfs /dev/shm || fail "mount tmpfs on /dev/shm fail
 mount -t devpts devpts /dev/pts 2>/dev/null
 mount -t tmpfs -o mode=755 tmpfs /run || fail "mount tmpfs on /run failed"
 cd / || fail "cd / failed"
-PYTHONPATH={pythonpath} {python} -m bench.socketcan guest-server --spool "$SPOOL" \\
+PYTHONPATH={pythonpath} {python} -m bench.socketcan_guest serve --spool "$SPOOL" \\
     > "$SPOOL/server.out" 2>&1 || fail "guest server exited with status $?: $(tail -n 1 "$SPOOL/server.out")"
 off
 """
@@ -476,20 +468,6 @@ def _sh_quote(s: str) -> str:
     return "'" + s.replace("'", "'\"'\"'") + "'"
 
 
-def _atomic_write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(obj, f)
-        f.flush()
-    os.replace(tmp, path)
-
-
-def _read_json(path: Path):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (FileNotFoundError, ValueError):
-        return None
 
 
 def _pid_alive(pid: int) -> bool:
@@ -1039,543 +1017,8 @@ def exec_command(cmd: Sequence[str], *, channels: Sequence[str] = DEFAULT_CHANNE
 exec = exec_command  # noqa: A001 - the provider's documented name: socketcan.exec(cmd, ...)
 
 
-# ============================================================================= frame-rate probes
-@dataclasses.dataclass(frozen=True)
-class RateProbe:
-    """One paced burst: a sender at ``rate_hz`` and receivers counting sequence numbers."""
-
-    rate_hz: float
-    fd: bool
-    sent: int
-    received: tuple[int, ...]  # per receiver
-    lost: tuple[int, ...]  # per receiver: sequence gaps + frames never seen
-    sender_late_p99_ms: float
-    sender_late_max_ms: float
-    achieved_hz: float  # sent / sender wall time
-
-    @property
-    def zero_loss(self) -> bool:
-        return all(n == 0 for n in self.lost) and all(r == self.sent for r in self.received)
-
-    @property
-    def sustained(self) -> bool:
-        """Zero loss and the sender kept the pace (within 2 %: it shares the CPU with the receivers)."""
-        return self.zero_loss and self.achieved_hz >= 0.98 * self.rate_hz
-
-    def line(self) -> str:
-        return (f"sent {self.sent} at {self.achieved_hz:.0f}/s, received {list(self.received)}, lost {list(self.lost)}, "
-                f"sender late p99 {self.sender_late_p99_ms:.2f} ms, max {self.sender_late_max_ms:.2f} ms")
-
-
-def measure_rate(session: HostSession, *, rate_hz: float, duration_s: float = 3.0, receivers: int = 2,
-                 channel: str | None = None, fd: bool = False, data_len: int = 8, timeout_s: float = 120.0
-                 ) -> RateProbe:
-    """Pace ``rate_hz`` frames/s for ``duration_s`` through python-can socketcan to ``receivers``."""
-    if not 1.0 <= rate_hz <= 100_000:
-        raise ValueError(f"rate_hz must be in 1..100000, got {rate_hz}")
-    if not 1 <= receivers <= 8:
-        raise ValueError(f"receivers must be in 1..8, got {receivers}")
-    channel = channel or session.channels[0]
-    count = max(1, int(round(rate_hz * duration_s)))
-    tmp = Path(tempfile.mkdtemp(prefix="imu-bench-rate-"))
-    me = [session.python, "-m", "bench.socketcan"]
-    try:
-        rx = []
-        for i in range(receivers):
-            rx.append(session.spawn(me + ["probe-recv", "--channel", channel, "--count", str(count),
-                                          "--ready", str(tmp / f"ready{i}"), "--out", str(tmp / f"rx{i}.json")]
-                                    + (["--fd"] if fd else [])))
-        deadline = time.monotonic() + 60.0
-        while not all((tmp / f"ready{i}").exists() for i in range(receivers)):
-            if time.monotonic() > deadline or any(h.poll() is not None for h in rx):
-                raise SocketCANUnavailable(f"rate probe receivers did not start on {channel}: "
-                                           + "; ".join(_first_line(h.stderr) for h in rx if h.stderr))
-            time.sleep(0.01)
-        tx = session.run(me + ["probe-send", "--channel", channel, "--count", str(count), "--rate", repr(rate_hz),
-                               "--data-len", str(data_len), "--out", str(tmp / "tx.json")] + (["--fd"] if fd else []),
-                         timeout_s=timeout_s)
-        if tx.returncode != 0:
-            raise SocketCANUnavailable(f"rate probe sender failed on {channel}: {_first_line(tx.stderr)}")
-        for h in rx:
-            h.wait(timeout_s)
-        sent = json.loads((tmp / "tx.json").read_text())
-        got = [json.loads((tmp / f"rx{i}.json").read_text()) for i in range(receivers)]
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return RateProbe(rate_hz=rate_hz, fd=fd, sent=sent["sent"], received=tuple(g["received"] for g in got),
-                     lost=tuple(g["lost"] for g in got), sender_late_p99_ms=sent["late_p99_ms"],
-                     sender_late_max_ms=sent["late_max_ms"], achieved_hz=sent["achieved_hz"])
-
-
-def zero_loss_rate(session: HostSession, rates_hz: Sequence[float], *, duration_s: float = 3.0, receivers: int = 2,
-                   fd: bool = False, channel: str | None = None, log: Callable[[RateProbe], None] | None = None
-                   ) -> float | None:
-    """The highest of the ascending ``rates_hz`` that is :attr:`RateProbe.sustained`; probing stops at the first
-    that is not. FD probes send 64-byte frames, classic ones 8-byte frames."""
-    best = None
-    for rate in rates_hz:
-        p = measure_rate(session, rate_hz=rate, duration_s=duration_s, receivers=receivers, fd=fd, channel=channel,
-                         data_len=64 if fd else 8)
-        if log is not None:
-            log(p)
-        if not p.sustained:
-            break
-        best = rate
-    return best
-
-
-@dataclasses.dataclass(frozen=True)
-class PeriodStats:
-    """Inter-arrival statistics of a periodic frame stream, from receive timestamps."""
-
-    n: int
-    nominal_ms: float
-    mean_ms: float
-    std_ms: float
-    p50_ms: float
-    p99_ms: float
-    max_ms: float
-
-    def line(self, label: str) -> str:
-        return (f"{label}: n={self.n} nominal {self.nominal_ms:.3f} ms, mean {self.mean_ms:.3f}, std "
-                f"{self.std_ms:.3f}, p50 {self.p50_ms:.3f}, p99 {self.p99_ms:.3f}, max {self.max_ms:.3f} ms")
-
-
-def period_stats(timestamps_s: Sequence[float], nominal_ms: float) -> PeriodStats:
-    ts = sorted(timestamps_s)
-    if len(ts) < 3:
-        raise ValueError(f"period_stats needs at least 3 timestamps, got {len(ts)}")
-    d = sorted((b - a) * 1e3 for a, b in zip(ts, ts[1:]))
-
-    def q(p: float) -> float:  # nearest-rank percentile
-        return d[min(len(d) - 1, max(0, math.ceil(p * len(d)) - 1))]
-
-    return PeriodStats(n=len(d), nominal_ms=nominal_ms, mean_ms=statistics.fmean(d), std_ms=statistics.pstdev(d),
-                       p50_ms=q(0.50), p99_ms=q(0.99), max_ms=d[-1])
-
-
-def parse_candump_log(text: str) -> list[tuple[float, str, int, bytes, bool]]:
-    """Lines of ``candump -l``/``-L`` (``(ts) chan ID#DATA`` or ``ID##F DATA``): (t_s, chan, id, data, is_fd)."""
-    out = []
-    for line in text.splitlines():
-        line = line.strip()
-        if not line.startswith("("):
-            continue
-        ts, chan, frame = line.split()[:3]
-        ident, _, rest = frame.partition("#")
-        is_fd = rest.startswith("#")
-        data_hex = rest[2:] if is_fd else rest
-        out.append((float(ts.strip("()")), chan, int(ident, 16), bytes.fromhex(data_hex), is_fd))
-    return out
-
-
-def measure_cangen_periods(session: HostSession, *, gap_ms: float = 10.0, count: int = 300,
-                           channel: str | None = None, can_id: int = 0x7A0, timeout_s: float = 120.0
-                           ) -> PeriodStats:
-    """``cangen -g gap_ms`` received by ``candump -L`` (kernel receive timestamps) on one channel."""
-    channel = channel or session.channels[0]
-    dump = session.spawn(["candump", "-L", "-n", str(count), f"{channel},{can_id:03X}:7FF"])
-    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
-    gen = session.run(["cangen", channel, "-g", repr(gap_ms), "-n", str(count), "-I", f"{can_id:03X}", "-L", "8",
-                       "-D", "i"], timeout_s=timeout_s)
-    if gen.returncode != 0:
-        dump.kill()
-        raise SocketCANUnavailable(f"cangen failed on {channel}: {_first_line(gen.stderr) or gen.returncode}")
-    try:
-        dump.wait(10.0)
-    except subprocess.TimeoutExpired:
-        dump.kill()
-        dump.wait(10.0)
-    frames = parse_candump_log(dump.stdout)
-    return period_stats([f[0] for f in frames], gap_ms)
-
-
-def measure_paced_periods(session: HostSession, *, gap_ms: float = 10.0, count: int = 300,
-                          channel: str | None = None, can_id: int = 0x7A1, timeout_s: float = 120.0
-                          ) -> PeriodStats:
-    """A python-can sender paced on absolute deadlines (``due += period``), received by ``candump -L``."""
-    channel = channel or session.channels[0]
-    me = [session.python, "-m", "bench.socketcan"]
-    dump = session.spawn(["candump", "-L", "-n", str(count), f"{channel},{can_id:03X}:7FF"])
-    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
-    tx = session.run(me + ["probe-send", "--channel", channel, "--count", str(count), "--rate",
-                           repr(1000.0 / gap_ms), "--id", str(can_id)], timeout_s=timeout_s)
-    if tx.returncode != 0:
-        dump.kill()
-        raise SocketCANUnavailable(f"paced sender failed on {channel}: {_first_line(tx.stderr)}")
-    try:
-        dump.wait(10.0)
-    except subprocess.TimeoutExpired:
-        dump.kill()
-        dump.wait(10.0)
-    return period_stats([f[0] for f in parse_candump_log(dump.stdout)], gap_ms)
-
-
-# ============================================================================= scenarios over SocketCAN (benchmark)
-def contract_frame_rate_hz(layout: str, imu_rate_hz: float = 100.0) -> float:
-    """Frames per second on the bus at 1x real time: every contract message at its DBC cycle time,
-    the IMU sample messages at the IMU's rate instead (their DBC cycle time is the 100 Hz one)."""
-    import dbc
-
-    total = 0.0
-    for spec in dbc.load(layout).messages:
-        total += imu_rate_hz if spec.stream == "imu_sample" else 1000.0 / spec.cycle_time_ms
-    return total
-
-
-def run_scenario_over(session: HostSession, scenario: str, out_dir: Path, *, speed: float, duration_s: float,
-                      channel: str | None = None, timeout_s: float | None = None, extra: Sequence[str] = ()
-                      ) -> tuple[subprocess.CompletedProcess, dict | None]:
-    """``imu-bench run SCENARIO -i socketcan -c CH --speed S --duration D`` where the channel lives."""
-    channel = channel or session.channels[0]
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    argv = [session.python, "-m", "bench.cli", "run", scenario, "-i", "socketcan", "-c", channel, "--speed",
-            repr(float(speed)), "--duration", repr(float(duration_s)), "--out", str(out_dir / "run"), "--json",
-            str(out_dir / "result.json"), "--quiet", "--no-plot", *extra]
-    r = session.run(argv, timeout_s=timeout_s if timeout_s is not None else duration_s / speed + 180.0)
-    return r, _read_json(out_dir / "result.json")
-
-
-def run_sustained(result: Mapping | None) -> tuple[bool, str]:
-    """Whether a paced run lost nothing and kept its pace, and if not, why."""
-    if result is None:
-        return False, "no result.json"
-    f = result.get("frames") or {}
-    bad = {k: f.get(k) for k in ("imu_samples_lost", "crc_errors", "counter_errors", "bench_imu_samples_missing")
-           if f.get(k)}
-    dut = result.get("dut_counters") or {}
-    bad.update({f"dut.{k}": dut[k] for k in ("imu_samples_lost", "e2e_frames_lost", "imu_samples_incomplete")
-                if dut.get(k)})
-    tx = (result.get("run") or {}).get("tx") or {}
-    if tx.get("tx_drops"):
-        bad["tx_drops"] = tx["tx_drops"]
-    if tx.get("lateness_p99_s") is not None and tx.get("nominal_period_s"):
-        if tx["lateness_p99_s"] > tx["nominal_period_s"]:  # a sample later than one period: the pace is lost
-            bad["tx_lateness_p99_ms"] = round(tx["lateness_p99_s"] * 1e3, 3)
-    if bad:
-        return False, ", ".join(f"{k} {v}" for k, v in bad.items())
-    return True, f"lateness p99 {tx.get('lateness_p99_s', float('nan')) * 1e3:.2f} ms"
-
-
-def zero_loss_speed(session: HostSession, scenario: str, speeds: Sequence[float], *, duration_s: float,
-                    work_dir: Path, channel: str | None = None,
-                    log: Callable[[float, bool, str, dict | None], None] | None = None) -> float | None:
-    """The highest of the ascending ``speeds`` at which :func:`run_sustained` holds (stops at the first that fails)."""
-    best = None
-    for speed in speeds:
-        r, res = run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
-                                   duration_s=duration_s, channel=channel)
-        ok, why = run_sustained(res) if r.returncode in (0, 1) else (False, _first_line(r.stderr) or str(r.returncode))
-        if log is not None:
-            log(speed, ok, why, res)
-        if not ok:
-            break
-        best = speed
-    return best
-
-
-def emulator_periods(session: HostSession, scenario: str, work_dir: Path, *, duration_s: float = 5.0,
-                     channel: str | None = None, message: str = "IMU_GYRO_X") -> PeriodStats:
-    """Receive periods (``candump -L``) of one IMU message of the emulator's paced transmitter at 1x."""
-    import dbc
-
-    channel = channel or session.channels[0]
-    layout = "fd" if message == "IMU_SAMPLE" else "classic"
-    spec = dbc.load(layout).spec(message)
-    dump = session.spawn(["candump", "-L", f"{channel},{spec.frame_id:03X}:7FF"])
-    time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
-    try:
-        r, res = run_scenario_over(session, scenario, Path(work_dir) / "periods", speed=1.0, duration_s=duration_s,
-                                   channel=channel)
-    finally:
-        dump.stop(10.0)
-    if r.returncode not in (0, 1):
-        raise SocketCANUnavailable(f"imu-bench run {scenario} failed: {_first_line(r.stderr) or r.returncode}")
-    return period_stats([f[0] for f in parse_candump_log(dump.stdout)], spec.cycle_time_ms)
-
-
-def _row(case, name, value, unit, baseline, baseline_value, ratio, target="", note=""):
-    return {"case": case, "name": name, "value": value, "unit": unit, "baseline": baseline,
-            "baseline_value": baseline_value, "ratio": ratio, "target": target, "note": note}
-
-
 def zero_loss_speed_rows(quick: bool) -> list[dict]:
-    """``imu-bench perf`` rows: the paper's scenario over SocketCAN at the highest zero-loss pacing speed
-    (both layouts) against the transport's own zero-loss frame rate, and cangen periods against the
-    emulator's paced transmitter on the same channel, all measured in one provider session."""
-    duration_s = 20.0 if quick else 60.0
-    speeds = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
-    rows = []
-    work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-socketcan-"))
-    try:
-        with SocketCANSession(DEFAULT_CHANNELS) as s:
-            where = f"{s.kind}" + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
-            transport = zero_loss_rate(s, (1000, 2000, 3000, 4000, 5000, 6000, 8000, 12000),
-                                       duration_s=2.0 if quick else 3.0, receivers=2)
-            for layout, scenario in (("classic", "paper-fig6-8"), ("fd", "paper-fd")):
-                per_1x = contract_frame_rate_hz(layout)
-                best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout)
-                ceiling = transport / per_1x if transport else None
-                rows.append(_row("6 SocketCAN", f"highest zero-loss pacing speed, {scenario} ({layout}, 100 Hz, "
-                                 f"{per_1x:.0f} frames/s at 1x) over {where}", best, "x real time",
-                                 "python-can sender + 2 receivers, zero-loss frame rate / frames per 1x",
-                                 None if ceiling is None else round(ceiling, 2),
-                                 None if (best is None or not ceiling) else best / ceiling,
-                                 "the tier runs at half of it", "higher is better; speeds probed "
-                                 + ", ".join(f"{v:g}" for v in speeds) + f", {duration_s:g} s of IMU time each"))
-            cg = measure_cangen_periods(s, gap_ms=10.0, count=200 if quick else 500)
-            em = emulator_periods(s, "paper-fig6-8", work, duration_s=3.0 if quick else 6.0)
-            rows.append(_row("6 SocketCAN", f"cangen -g 10 period p99 on {s.channels[0]} ({where})", cg.p99_ms, "ms",
-                             "emulator paced transmitter, IMU_GYRO_X at 100 Hz, p99", em.p99_ms, cg.p99_ms / em.p99_ms,
-                             "", f"cangen mean {cg.mean_ms:.3f} std {cg.std_ms:.3f} max {cg.max_ms:.3f}; emulator mean "
-                             f"{em.mean_ms:.3f} std {em.std_ms:.3f} max {em.max_ms:.3f} ms; lower is better"))
-            rows.append(_row("6 SocketCAN", f"cangen -g 10 mean period on {s.channels[0]}", cg.mean_ms, "ms",
-                             "emulator paced transmitter mean period", em.mean_ms, cg.mean_ms / em.mean_ms, "10 ms",
-                             "closer to 10 is better: cangen sleeps after each send and drifts"))
-            if s.kind == "uml":
-                rows.append(_row("6 SocketCAN", "user-mode Linux boot to channels up", s.boot_time_s, "s", "", None,
-                                 None, "", "lower is better"))
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    return rows
+    """The ``imu-bench perf`` hook: see :func:`bench.socketcan_perf.zero_loss_speed_rows`."""
+    from bench import socketcan_perf
 
-
-# ============================================================================= guest side
-class _Child:
-    def __init__(self, cmd_id: str, run_dir: Path, proc: subprocess.Popen, out, err):
-        self.cmd_id, self.run_dir, self.proc, self.out, self.err = cmd_id, run_dir, proc, out, err
-
-
-def _guest_setup(spool: Path) -> dict:
-    cfg = _read_json(spool / "config.json")
-    if cfg is None:
-        raise RuntimeError(f"no readable {spool / 'config.json'}")
-
-    def sh(*argv: str) -> None:
-        r = subprocess.run(list(argv), capture_output=True, text=True)
-        if r.returncode != 0:
-            raise RuntimeError(f"{' '.join(argv)}: {_first_line(r.stderr) or r.returncode}")
-
-    for mod in cfg["modules"]:
-        r = subprocess.run(["insmod", mod], capture_output=True, text=True)
-        if r.returncode != 0 and "File exists" not in r.stderr:
-            raise RuntimeError(f"insmod {mod}: {_first_line(r.stderr) or r.returncode}")
-    for name in ("rmem_default", "rmem_max", "wmem_default", "wmem_max"):
-        Path(f"/proc/sys/net/core/{name}").write_text(f"{cfg['rmem_bytes']}\n")
-    sh("ip", "link", "set", "dev", "lo", "up")
-    for ch in cfg["channels"]:
-        sh("ip", "link", "add", "dev", ch, "type", "vcan")
-        sh("ip", "link", "set", "dev", ch, "mtu", str(cfg["mtu"]))
-        sh("ip", "link", "set", "dev", ch, "txqueuelen", str(cfg["txqueuelen"]))
-        sh("ip", "link", "set", "dev", ch, "up")
-    return {"kernel": os.uname().release, "cpus": os.cpu_count(), "channels": cfg["channels"],
-            "rmem_default": int(Path("/proc/sys/net/core/rmem_default").read_text())}
-
-
-def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> int:
-    """The command server: run command files from ``spool/cmd``, signals from ``spool/sig``.
-
-    Runs inside the guest (``python -m bench.socketcan guest-server --spool DIR``); with
-    ``setup=False`` it runs anywhere, which is how its protocol is tested on the host.
-    """
-    spool = Path(spool)
-    info = _guest_setup(spool) if setup else {"kernel": os.uname().release, "cpus": os.cpu_count(), "channels": []}
-    info["server_pid"] = os.getpid()
-    children: dict[str, _Child] = {}
-    wake_r, wake_w = os.pipe()
-    os.set_blocking(wake_r, False)
-    os.set_blocking(wake_w, False)
-    signal.signal(signal.SIGCHLD, lambda *_: None)
-    signal.set_wakeup_fd(wake_w)
-    _atomic_write_json(spool / "ready.json", info)
-    cmd_dir, sig_dir = spool / "cmd", spool / "sig"
-    lease_s = (_read_json(spool / "config.json") or {}).get("lease_s")
-    next_lease_check = time.monotonic() + 1.0
-    stopping = False
-    while True:
-        if lease_s and not stopping and time.monotonic() > next_lease_check:
-            next_lease_check = time.monotonic() + 1.0
-            try:
-                age = time.time() - os.stat(spool / "lease").st_mtime
-            except FileNotFoundError:
-                age = math.inf
-            if age > lease_s:  # the owner is gone: stop as if told to
-                (spool / "shutdown").touch()
-        for name in sorted(os.listdir(cmd_dir)):
-            if not name.endswith(".json"):
-                continue
-            path = cmd_dir / name
-            req = _read_json(path)
-            path.unlink(missing_ok=True)
-            if req is None:
-                continue
-            cmd_id = name[: -len(".json")]
-            run_dir = spool / "run" / cmd_id
-            run_dir.mkdir(parents=True, exist_ok=True)
-            out = open(run_dir / "stdout", "wb")
-            err = open(run_dir / "stderr", "wb")
-            try:
-                proc = subprocess.Popen(req["argv"], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
-                                        env=req.get("env"), cwd=req.get("cwd"), start_new_session=True)
-            except OSError as e:
-                out.close()
-                err.close()
-                _atomic_write_json(run_dir / "started.json",
-                                   {"error": f"{e.strerror or e}: {e.filename or req['argv'][0]}", "errno": e.errno})
-                continue
-            children[cmd_id] = _Child(cmd_id, run_dir, proc, out, err)
-            _atomic_write_json(run_dir / "started.json", {"pid": proc.pid})
-        for name in sorted(os.listdir(sig_dir)):
-            if not name.endswith(".json"):
-                continue
-            path = sig_dir / name
-            req = _read_json(path)
-            path.unlink(missing_ok=True)
-            child = children.get((req or {}).get("id"))
-            if child is not None and child.proc.poll() is None:
-                try:
-                    os.killpg(child.proc.pid, int(req["signal"]))
-                except ProcessLookupError:
-                    pass
-        for cmd_id, child in list(children.items()):
-            rc = child.proc.poll()
-            if rc is not None:
-                for f in (child.out, child.err):
-                    f.flush()
-                    os.fsync(f.fileno())
-                    f.close()
-                _atomic_write_json(child.run_dir / "exit.json", {"returncode": rc})
-                del children[cmd_id]
-        if not stopping and (spool / "shutdown").exists():
-            stopping = True
-            for child in children.values():
-                try:
-                    os.killpg(child.proc.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-            kill_at = time.monotonic() + 2.0
-        if stopping:
-            if not children:
-                break
-            if time.monotonic() > kill_at:
-                for child in children.values():
-                    try:
-                        os.killpg(child.proc.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-        try:
-            select.select([wake_r], [], [], poll_s)
-            while os.read(wake_r, 512):
-                pass
-        except BlockingIOError:
-            pass
-    _atomic_write_json(spool / "stopped", {"t": time.time()})
-    return 0
-
-
-def _probe_send(a: argparse.Namespace) -> int:
-    import struct
-
-    import can
-
-    bus = can.Bus(interface="socketcan", channel=a.channel, fd=a.fd, receive_own_messages=False)
-    period = 1.0 / a.rate
-    pad = bytes(max(0, a.data_len - 4))
-    late = []
-    sent = 0
-    try:
-        t0 = time.perf_counter() + 0.02
-        for i in range(a.count):
-            due = t0 + i * period
-            now = time.perf_counter()
-            if due > now:
-                time.sleep(due - now)
-                now = time.perf_counter()
-            late.append(now - due)
-            msg = can.Message(arbitration_id=a.id, data=struct.pack("<I", i) + pad, is_extended_id=False,
-                              is_fd=a.fd)
-            give_up = now + 1.0
-            while True:  # ENOBUFS: retry to a deadline, never drop silently
-                try:
-                    bus.send(msg)
-                    break
-                except can.CanOperationError:
-                    if time.perf_counter() > give_up:
-                        raise
-                    time.sleep(0.0005)
-            sent += 1
-        elapsed = time.perf_counter() - t0
-    finally:
-        bus.shutdown()
-    late.sort()
-    res = {"sent": sent, "achieved_hz": sent / elapsed if elapsed > 0 else 0.0,
-           "late_p99_ms": late[min(len(late) - 1, math.ceil(0.99 * len(late)) - 1)] * 1e3,
-           "late_max_ms": late[-1] * 1e3}
-    if a.out:
-        _atomic_write_json(Path(a.out), res)
-    return 0
-
-
-def _probe_recv(a: argparse.Namespace) -> int:
-    import struct
-
-    import can
-
-    bus = can.Bus(interface="socketcan", channel=a.channel, fd=a.fd,
-                  can_filters=[{"can_id": a.id, "can_mask": 0x7FF, "extended": False}])
-    Path(a.ready).touch()
-    received = lost = 0
-    expect = 0
-    try:
-        deadline = time.monotonic() + a.timeout
-        while time.monotonic() < deadline:
-            msg = bus.recv(timeout=a.idle if received else a.timeout)
-            if msg is None:
-                if received:
-                    break
-                continue
-            seq = struct.unpack_from("<I", msg.data)[0]
-            received += 1
-            if seq > expect:
-                lost += seq - expect
-            expect = max(expect, seq + 1)
-            if seq + 1 >= a.count:
-                break
-    finally:
-        bus.shutdown()
-    lost += max(0, a.count - expect)
-    _atomic_write_json(Path(a.out), {"received": received, "lost": lost})
-    return 0
-
-
-def _guest_main(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(prog="python -m bench.socketcan")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    g = sub.add_parser("guest-server")
-    g.add_argument("--spool", required=True, type=Path)
-    g.add_argument("--no-setup", action="store_true")
-    for name in ("probe-send", "probe-recv"):
-        q = sub.add_parser(name)
-        q.add_argument("--channel", required=True)
-        q.add_argument("--count", type=int, required=True)
-        q.add_argument("--id", type=int, default=0x123)
-        q.add_argument("--fd", action="store_true")
-        q.add_argument("--out")
-        if name == "probe-send":
-            q.add_argument("--rate", type=float, required=True)
-            q.add_argument("--data-len", type=int, default=8)
-        else:
-            q.add_argument("--ready", required=True)
-            q.add_argument("--timeout", type=float, default=60.0)
-            q.add_argument("--idle", type=float, default=2.0)
-    a = p.parse_args(argv)
-    if a.cmd == "guest-server":
-        return guest_server(a.spool, setup=not a.no_setup)
-    if a.cmd == "probe-send":
-        return _probe_send(a)
-    return _probe_recv(a)
-
-
-if __name__ == "__main__":
-    sys.exit(_guest_main(sys.argv[1:]))
+    return socketcan_perf.zero_loss_speed_rows(quick)

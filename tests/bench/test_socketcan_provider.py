@@ -22,6 +22,7 @@ import pytest
 import dbc
 from bench import pytest_plugin as plugin
 from bench import socketcan as sc
+from bench import socketcan_perf as perf
 from bench.errors import SocketCANUnavailable
 
 IMU_BENCH = str(Path(sys.executable).parent / "imu-bench")
@@ -336,7 +337,7 @@ def _start_server(work: Path, config: dict | None = None) -> subprocess.Popen:
         (spool / "config.json").write_text(json.dumps(config))
     env = dict(os.environ, PYTHONPATH=str(Path(sc.__file__).resolve().parents[1]))
     with open(work / "server.out", "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "bench.socketcan", "guest-server", "--spool", str(spool),
+        proc = subprocess.Popen([sys.executable, "-m", "bench.socketcan_guest", "serve", "--spool", str(spool),
                                  "--no-setup"], env=env, start_new_session=True, stdout=out, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 30
     while not (spool / "ready.json").exists():
@@ -478,7 +479,7 @@ def test_parse_candump_log_classic_fd_and_empty_frames():
             "(1700000000.010200) vcan0 1ABCDEF0##1" + "00" * 12 + "\n"
             "(1700000000.020300) vcan1 7FF#\n"
             "garbage line\n")
-    got = sc.parse_candump_log(text)
+    got = perf.parse_candump_log(text)
     assert got == [(1700000000.0001, "vcan0", 0x123, bytes.fromhex("DEADBEEF"), False),
                    (1700000000.0102, "vcan0", 0x1ABCDEF0, bytes(12), True),
                    (1700000000.0203, "vcan1", 0x7FF, b"", False)]
@@ -487,23 +488,23 @@ def test_parse_candump_log_classic_fd_and_empty_frames():
 def test_period_stats_by_hand():
     # periods 10, 10, 12, 8 ms: mean 10, population std sqrt((0+0+4+4)/4) = sqrt(2)
     ts = [0.0, 0.010, 0.020, 0.032, 0.040]
-    st = sc.period_stats(ts, 10.0)
+    st = perf.period_stats(ts, 10.0)
     assert st.n == 4
     assert st.mean_ms == pytest.approx(10.0, abs=1e-9)  # float sums of ms: far below 1 ns
     assert st.std_ms == pytest.approx(math.sqrt(2.0), abs=1e-9)
     assert st.p50_ms == pytest.approx(10.0, abs=1e-9)  # nearest rank: 2nd of [8, 10, 10, 12]
     assert st.p99_ms == pytest.approx(12.0, abs=1e-9) and st.max_ms == pytest.approx(12.0, abs=1e-9)
     with pytest.raises(ValueError):
-        sc.period_stats([0.0, 1.0], 1.0)
+        perf.period_stats([0.0, 1.0], 1.0)
 
 
 def test_rate_probe_sustained_needs_zero_loss_and_the_pace():
     base = dict(rate_hz=1000.0, fd=False, sent=3000, received=(3000, 3000), lost=(0, 0), sender_late_p99_ms=0.1,
                 sender_late_max_ms=1.0, achieved_hz=999.0)
-    assert sc.RateProbe(**base).sustained
-    assert not sc.RateProbe(**{**base, "lost": (0, 1)}).sustained
-    assert not sc.RateProbe(**{**base, "received": (3000, 2999)}).sustained
-    assert not sc.RateProbe(**{**base, "achieved_hz": 900.0}).sustained  # below 98 % of the pace
+    assert perf.RateProbe(**base).sustained
+    assert not perf.RateProbe(**{**base, "lost": (0, 1)}).sustained
+    assert not perf.RateProbe(**{**base, "received": (3000, 2999)}).sustained
+    assert not perf.RateProbe(**{**base, "achieved_hz": 900.0}).sustained  # below 98 % of the pace
 
 
 # ============================================================================= the pytest plugin

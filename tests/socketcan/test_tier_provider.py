@@ -12,6 +12,7 @@ import can
 import pytest
 
 from bench import socketcan as sc
+from bench import socketcan_perf as perf
 from socketcan_helpers import read_json, spawn_receiver
 
 pytestmark = pytest.mark.socketcan
@@ -103,7 +104,7 @@ def test_candump_log_records_a_cangen_burst(socketcan_session, tmp_path, fd):
     assert dump.wait(30) == 0, dump.stderr
     logs = list(tmp_path.glob("candump-*.log"))
     assert len(logs) == 1
-    frames = sc.parse_candump_log(logs[0].read_text())
+    frames = perf.parse_candump_log(logs[0].read_text())
     assert len(frames) == n
     length = 64 if fd else 8
     for k, (t_s, chan, ident, data, is_fd) in enumerate(frames):
@@ -113,7 +114,7 @@ def test_candump_log_records_a_cangen_burst(socketcan_session, tmp_path, fd):
     # python-can's reader of the candump format sees the same frames
     again = list(can.LogReader(str(logs[0])))
     assert [(m.arbitration_id, bytes(m.data), m.is_fd) for m in again] == [(f[2], f[3], f[4]) for f in frames]
-    st = sc.period_stats([f[0] for f in frames], gap_ms)
+    st = perf.period_stats([f[0] for f in frames], gap_ms)
     # cangen sleeps gap_ms after each frame, so no period can be shorter than the gap; the kernel
     # receive timestamps have 1 us resolution
     assert st.n == n - 1 and st.mean_ms >= gap_ms - 1e-3
@@ -168,6 +169,6 @@ def test_zero_loss_at_the_nominal_frame_rate(socketcan_session):
     # The classic layout at 100 Hz carries 6 IMU frames per sample plus IMU_STATUS and 8 INS
     # messages at 10 Hz: 690 frames/s at 1x, so 1500 frames/s covers the tier's runs at 2x.
     # Three receivers (DUT shim, recorder, candump) must see every frame of a 2 s burst.
-    p = sc.measure_rate(socketcan_session, rate_hz=1500, duration_s=2.0, receivers=3)
+    p = perf.measure_rate(socketcan_session, rate_hz=1500, duration_s=2.0, receivers=3)
     assert p.sent == 3000
     assert p.received == (3000, 3000, 3000) and p.lost == (0, 0, 0), p.line()
