@@ -45,7 +45,6 @@ the state is published on the receive clock instead, with the last sample's coun
 from __future__ import annotations
 
 import math
-from typing import Callable
 
 import can
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import dbc
 from dut_helpers import Run, Scene, decode_outputs, sample_signals, status_signals
-from dut_shim import AlignState, AlignmentConfig, FaultConfig, Shim, ShimConfig, StreamState
+from dut_shim import AlignState, AlignmentConfig, Shim, ShimConfig, StreamState
 
 CONTRACT = dbc.load("classic")
 RATE = 50.0
