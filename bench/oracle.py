@@ -1182,10 +1182,15 @@ def plot_paper_prediction(path, scenario: Scenario | str = "paper-fig6-8", measu
         if a in marks:
             mt, mv = zip(*marks[a])
             ax.plot(mt, np.array(mv) * scale, "k^", ms=8, label="paper (reported, our signs)")
-        finite = np.isfinite(pv) & settled
-        lo, hi = np.nanmin(np.concatenate([(pv - tv)[finite], [v * scale for _, v in marks.get(a, [])]])), \
-            np.nanmax(np.concatenate([(pv + tv)[finite], [v * scale for _, v in marks.get(a, [])]]))
-        pad = 0.1 * (hi - lo)
+        # scale to the settled predictions and the marks; the band may leave the picture where it
+        # is wide (short averaging windows right after settle_s)
+        view = np.isfinite(pv) & (t > p.t_avg_start_s + 2.0)
+        vals = [pv[view]] + [[v * scale for _, v in marks.get(a, [])]]
+        if a == "heading":
+            vals.append(p.heading_inst_err_rad[view] * scale)
+        vals = np.concatenate([np.asarray(v, float) for v in vals])
+        lo, hi = float(np.nanmin(vals)), float(np.nanmax(vals))
+        pad = 0.35 * (hi - lo) + 1e-3
         ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
