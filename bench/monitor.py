@@ -110,8 +110,6 @@ class Monitor:
         self.last_state: dict | None = None
         self._k_imu: int | None = None
         self._last_sample_sc: int | None = None
-        self._avg_sum = [0.0, 0.0]
-        self._avg_n = 0
         self.rows = 0
         self.last_row: TimelineRow | None = None
         self.states_seen: list[tuple[float, str]] = []
@@ -177,11 +175,6 @@ class Monitor:
             if len(rec) >= len(self.contract.stream_signals("ins_diag")):
                 self._diag = {sc: self._pending_diag.pop(sc)}
                 self._pending_diag.clear()
-                heading_avg = bool(self.last_state and self.last_state.get("HeadingAveraged"))
-                if heading_avg:
-                    self._avg_sum[0] += rec["CtrlRateE"]
-                    self._avg_sum[1] += rec["CtrlRateN"]
-                    self._avg_n += 1
                 self._emit_ready()
         elif stream == "ins_attitude":
             sc = s["SampleCounter"]
@@ -217,10 +210,10 @@ class Monitor:
         w_E = w_N = math.nan
         if diag is not None:
             w_E, w_N = diag["CtrlRateE"], diag["CtrlRateN"]
-            if averaged and self._avg_n:
-                # the published heading is yaw in c + alpha(averaged rates); swap in alpha(instantaneous rates)
-                psi_avg = azimuth_from_control_rates(self._avg_sum[0] / self._avg_n, self._avg_sum[1] / self._avg_n)
-                heading_inst = heading - psi_avg + azimuth_from_control_rates(w_E, w_N)
+            if averaged and "AzimuthC" in diag:
+                # published heading = yaw in c + AzimuthC (the averaged control rates); the
+                # instantaneous heading swaps in the azimuth of this cycle's mean control rates
+                heading_inst = heading - diag["AzimuthC"] + azimuth_from_control_rates(w_E, w_N)
         tr, tp, th = self.truth_at(k)
         row = TimelineRow(k=k, t_s=k / self.rate_hz, state=ALIGN_STATES.get(state.get("AlignState"), "unknown"),
                           heading_averaged=averaged, roll_rad=att["Roll"], pitch_rad=att["Pitch"], heading_rad=heading,

@@ -273,6 +273,8 @@ class Alignment:
         self.w_E_c = self.w_N_c = 0.0
         self._sum_wE = self._sum_wN = 0.0
         self._n_avg = 0
+        self._cyc_wE = self._cyc_wN = 0.0
+        self._cyc_n = 0
         self._fine_started = True
         self.state = AlignState.FINE
 
@@ -289,6 +291,9 @@ class Alignment:
         wE = -self.k_b * vN
         wN = self.k_b * vE
         self.w_E_c, self.w_N_c = wE, wN
+        self._cyc_wE += wE
+        self._cyc_wN += wN
+        self._cyc_n += 1
         if self.k_last - 1 >= self.n_f + self.n_settle:
             self._sum_wE += wE
             self._sum_wN += wN
@@ -356,3 +361,20 @@ class Alignment:
     def diag(self) -> tuple[float, float, float, float]:
         """(w_E_c, w_N_c, v_E, v_N) of the last step (zero before FINE)."""
         return self.w_E_c, self.w_N_c, self.v_E, self.v_N
+
+    def take_cycle_mean(self) -> tuple[float, float]:
+        """Mean (w_E_c, w_N_c) over the fine steps since the previous call (the publish cycle).
+
+        A rate published at a lower rate than it is computed is published as its mean over the
+        cycle (decimation with averaging): the per-step control rates carry the accelerometer
+        quantisation at k_b q_v, far above the Earth-rate signal, while their mean over a cycle
+        telescopes to the tilt change over the cycle. The means of consecutive cycles tile
+        time, so a receiver can average them over any window of whole cycles exactly.
+        Without a fine step since the last call: the last step's instantaneous rates.
+        """
+        if self._cyc_n == 0:
+            return self.w_E_c, self.w_N_c
+        m = self._cyc_wE / self._cyc_n, self._cyc_wN / self._cyc_n
+        self._cyc_wE = self._cyc_wN = 0.0
+        self._cyc_n = 0
+        return m

@@ -194,7 +194,7 @@ class Shim:
             IMU_STATUS: ("TimeTag", "GyroBitFail", "AccelBitFail", "DitherRaw"),
             INS_STATE: ("SampleCounter", "AlignState", "HeadingAveraged", "ElapsedTime") + tuple(n for _, n in FAULT_SIGNALS),
             INS_ATTITUDE: ("SampleCounter", "Roll", "Pitch", "Heading"),
-            INS_DIAG: ("SampleCounter", "CtrlRateE", "CtrlRateN", "VelE", "VelN"),
+            INS_DIAG: ("SampleCounter", "CtrlRateE", "CtrlRateN", "VelE", "VelN", "AzimuthC"),
         }
         for stream, signals in need.items():
             have = contract.stream_signals(stream)
@@ -656,7 +656,10 @@ class Shim:
                 heading = 0.0  # 2 pi - tiny rounds to 2 pi on the wire: publish 0 (same direction)
             return {"SampleCounter": sc, "Roll": self._clamp("Roll", roll), "Pitch": self._clamp("Pitch", pitch),
                     "Heading": self._clamp("Heading", heading)}
-        wE, wN, vE, vN = al.diag()
+        _, _, vE, vN = al.diag()
+        wE, wN = al.take_cycle_mean() if al._fine_started else (0.0, 0.0)
+        azimuth = al.azimuth_c() if al._fine_started else 0.0
         return {"SampleCounter": sc, "CtrlRateE": self._clamp("CtrlRateE", wE),
                 "CtrlRateN": self._clamp("CtrlRateN", wN),
-                "VelE": self._clamp("VelE", vE), "VelN": self._clamp("VelN", vN)}
+                "VelE": self._clamp("VelE", vE), "VelN": self._clamp("VelN", vN),
+                "AzimuthC": self._clamp("AzimuthC", azimuth)}

@@ -55,7 +55,7 @@ def test_log_rereads_with_the_counts_the_result_states(paper_run):
     out, _ = paper_run
     result = json.loads((out / "result.json").read_text())
     imu_ids = set(range(0x100, 0x106))
-    ins_ids = {0x200, 0x201, 0x202, 0x203, 0x210, 0x211, 0x212, 0x213}
+    ins_ids = {0x200, 0x201, 0x202, 0x203, 0x210, 0x211, 0x212, 0x213, 0x214}
     n_imu = n_ins = n = 0
     for m in can.LogReader(str(out / "frames.log")):
         n += 1

@@ -84,7 +84,7 @@ def test_same_bytes_as_cantools(layout):
               "GyroTemp": 71.3, "AccelTemp": -12.5, "AlignState": 3, "ElapsedTime": 123.45, "FaultImuInvalid": 0,
               "FaultSampleLoss": 1, "FaultImplausible": 0, "FaultTimeout": 1, "FaultImuBit": 0, "HeadingAveraged": 1,
               "Roll": 1e-5, "Pitch": -2.5e-5, "Heading": 6.2, "CtrlRateE": -4.2e-5, "CtrlRateN": 5.8e-5,
-              "VelE": 1.5e-6, "VelN": -3e-6}
+              "VelE": 1.5e-6, "VelN": -3e-6, "AzimuthC": -1.5e-3}
     for m in c.messages:
         f = enc.encode(m.name, values)
         cm = c.db.get_message_by_name(m.name)
@@ -119,7 +119,7 @@ def test_round_trip_scaled_within_one_lsb(roll, heading, rate):
     r_att = c.checker().check(c.encoder().encode("INS_ATTITUDE", {"SampleCounter": 9, "Roll": roll, "Pitch": 0.0, "Heading": heading}))
     assert abs(r_att.signals["Roll"] - roll) <= 0.5e-8 + 1e-15  # half an LSB of 1e-8 rad (rounding)
     assert abs(r_att.signals["Heading"] - heading) <= 0.5e-8 + 1e-15
-    r_d = c.checker().check(c.encoder().encode("INS_DIAG", {"SampleCounter": 9, "CtrlRateE": rate, "CtrlRateN": 0.0, "VelE": 0.0, "VelN": 0.0}))
+    r_d = c.checker().check(c.encoder().encode("INS_DIAG", {"SampleCounter": 9, "CtrlRateE": rate, "CtrlRateN": 0.0, "VelE": 0.0, "VelN": 0.0, "AzimuthC": 0.0}))
     assert abs(r_d.signals["CtrlRateE"] - rate) <= 0.5e-11 + 1e-18
 
 
