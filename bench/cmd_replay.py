@@ -170,7 +170,7 @@ def run(args) -> int:
         exclude=rp.message_names(contract, args.exclude, "--exclude"),
         remap=rp.parse_remap(args.remap), channel_map=rp.parse_channel_map(args.channel_map),
         sets=[rp.SignalSet.parse(s, contract) for s in args.sets], resign=args.resign, strict=args.strict,
-        error_frames=args.error_frames, where=where)
+        error_frames=args.error_frames or args.dut == "shim", where=where)  # the recorded DUT saw them too
     if args.sets and not args.resign and not args.quiet:
         print("note: --set without --resign leaves the E2E CRC stale (a receiver sees BAD_CRC); add --resign "
               "to make the rewritten frames valid")

@@ -981,13 +981,19 @@ def _tolerance(sig: dbc.SignalSpec) -> float:
     return 0.0 if sig.is_integer else abs(sig.scale) * (1.0 + 1e-9)
 
 
+def _is_circular(sig: dbc.SignalSpec) -> bool:
+    """An angle whose range covers the whole circle (heading, roll, azimuth): compared modulo 2 pi."""
+    return (sig.unit == "rad" and sig.minimum is not None and sig.maximum is not None
+            and sig.maximum - sig.minimum >= 2 * math.pi)
+
+
 def compare_ins(contract: dbc.Contract, recorded: Iterable[can.Message], replayed: Iterable[can.Message],
                 *, max_differences: int = 10000) -> Comparison:
     """Compare INS frames message by message, in order, signal by signal (E2E counter included).
 
     Integer signals (AlignState, fault bits, SampleCounter, the E2E counter) must be equal;
-    scaled signals may differ by one LSB (one rounding step of the encoder); the heading is
-    compared modulo 2 pi. A frame with a bad CRC in either list counts as all signals differing.
+    scaled signals may differ by one LSB (one rounding step of the encoder); angles whose DBC
+    range covers the whole circle (heading, roll, azimuth) are compared modulo 2 pi. A frame with a bad CRC in either list counts as all signals differing.
     """
     chk = contract.checker()
 
@@ -1026,8 +1032,9 @@ def compare_ins(contract: dbc.Contract, recorded: Iterable[can.Message], replaye
                 tol = _tolerance(sigs[s])
                 va, vb = x[s], y[s]
                 d = abs(vb - va)
-                if s == "Heading":
-                    d = min(d, abs(2 * math.pi - d))
+                if _is_circular(sigs[s]):
+                    d = abs(d) % (2 * math.pi)
+                    d = min(d, 2 * math.pi - d)
                 if d > tol:
                     key = f"{name}.{s}"
                     cmp.by_signal[key] = cmp.by_signal.get(key, 0) + 1

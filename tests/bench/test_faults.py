@@ -459,7 +459,8 @@ def test_delay_within_the_window_is_tolerated(clean):
     # the same samples, judged on the IMU time base, give the same INS frames, `hold` ticks late
     # (the last `hold` samples are still held when the run ends)
     assert ins_bytes(tr) == ins_bytes(clean)[: len(tr.ins_frames)]
-    assert len(clean.ins_frames) - len(tr.ins_frames) <= len(C.messages) - 7
+    ins_messages = sum(len(C.streams[s]) for s in C.streams if s.startswith("ins_"))
+    assert len(clean.ins_frames) - len(tr.ins_frames) <= ins_messages  # at most one publication cycle
 
 
 def test_delay_beyond_the_window_makes_the_stream_invalid_then_valid():

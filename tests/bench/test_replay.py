@@ -393,6 +393,25 @@ def test_cli_rewrites_a_log(tmp_path):
 
 # ------------------------------------------------------------------ replay into the DUT shim, compare
 
+def test_compare_is_exact_for_integers_one_lsb_for_angles_modulo_the_circle():
+    def frames(heading, state=3, counter=None):
+        enc = C.encoder()
+        return [enc.encode("INS_HEADING", {"SampleCounter": 7, "Heading": heading}),
+                enc.encode("INS_STATE", {"SampleCounter": 7, "AlignState": state, "HeadingAveraged": 1,
+                                         "ElapsedTime": 1.0, "FaultImuInvalid": 0, "FaultSampleLoss": 0,
+                                         "FaultImplausible": 0, "FaultTimeout": 0, "FaultImuBit": 0}, counter=counter)]
+
+    lsb = next(s for s in C.spec("INS_HEADING").signals if s.name == "Heading").scale
+    assert rp.compare_ins(C, frames(1.0), frames(1.0 + lsb)).agree
+    assert not rp.compare_ins(C, frames(1.0), frames(1.0 + 3 * lsb)).agree
+    # 2 pi - 1/2 LSB and 0 are the same direction: one LSB apart across the wrap
+    assert rp.compare_ins(C, frames(2 * math.pi - 0.5 * lsb), frames(0.0)).agree
+    cmp = rp.compare_ins(C, frames(1.0), frames(1.0, state=4))
+    assert list(cmp.by_signal) == ["INS_STATE.AlignState"]
+    cmp = rp.compare_ins(C, frames(1.0), frames(1.0, counter=5))
+    assert list(cmp.by_signal) == ["INS_STATE.E2E_Counter"]
+
+
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
