@@ -57,9 +57,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("command", nargs=argparse.REMAINDER, help="the command, after --")
     q = sub.add_parser("bench", help="measure: UML boot time, zero-loss frame rates, cangen vs paced periods")
     common(q)
-    q.add_argument("--duration", type=float, default=3.0, metavar="S", help="seconds per rate probe (default 3)")
-    q.add_argument("--rates", default="1000,2000,3000,4000,5000,6000,8000",
-                   help="frame rates to probe, frames/s, ascending (default 1000..8000)")
+    q.add_argument("--duration", type=float, default=10.0, metavar="S",
+                   help="seconds per rate probe (default 10: long enough that 4 MiB of socket buffer cannot hide a deficit)")
+    q.add_argument("--rates", default="1000,2000,2500,3000,3500,4000,4500,5000,6000",
+                   help="frame rates to probe, frames/s, ascending (default 1000..6000)")
     q.add_argument("--receivers", type=int, default=2, help="receiving processes per probe (default 2)")
     q.add_argument("--gap-ms", type=float, default=10.0, help="period for the cangen comparison (default 10 ms)")
 

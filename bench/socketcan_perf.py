@@ -301,8 +301,8 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
     try:
         with SocketCANSession(DEFAULT_CHANNELS) as s:
             where = f"{s.kind}" + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
-            transport = zero_loss_rate(s, (1000, 2000, 3000, 4000, 5000, 6000, 8000, 12000),
-                                       duration_s=2.0 if quick else 3.0, receivers=2)
+            transport = zero_loss_rate(s, (1000, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 6000, 8000),
+                                       duration_s=3.0 if quick else 10.0, receivers=2)
             for layout, scenario in (("classic", "paper-fig6-8"), ("fd", "paper-fd")):
                 per_1x = contract_frame_rate_hz(layout)
                 best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout)
