@@ -874,22 +874,40 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
     dist = {o_: np.zeros_like(t) for o_ in _OUTPUTS}
     d = s.imu.disturbance
     if d is not None:
-        P = lambda wj: -wj * wj + 1j * m.k * wj + m.w2  # noqa: E731
-        vel_e = vel_n = 0.0
+        # Linear vibration a_j sin(w_j t) along body axis j: the sampled true velocity is bounded
+        # by a_j / w_j whatever the sampling (the emulator integrates exactly), which the L1-norm
+        # bounds turn into tilt and control-rate bounds. Below Nyquist the steady response
+        # |H(j w_j)| a_j is smaller; the loop's response to the sinusoid's start decays with the
+        # loop, so the steady bound plus the L1 bound times the transient's decay is also valid.
+        decay = np.exp(-m.A.sigma * max(0.0, 1.0 - wdt) * sfin)
+        vib_tilt = {0: np.zeros_like(t), 1: np.zeros_like(t)}   # phi_N (E accel), phi_E (N accel)
+        vib_rate = np.zeros_like(t)                              # w_E (N accel)
         for j in range(3):
             a, fj = d.vibration_amplitude_mps2[j], d.vibration_frequency_hz[j]
             if a == 0.0:
                 continue
             wj = 2.0 * math.pi * fj
-            # sampled true velocity is bounded by a/w_j; below Nyquist the steady response is |H(jw)| a
+            Pj = -wj * wj + 1j * m.k * wj + m.w2
             for row in (0, 1):
-                amp_v = abs(C[row, j]) * a / wj
+                an = abs(C[row, j]) * a
+                l1_tilt = (1.0 + wdt) * norms["accel_tilt"] * an / wj
+                tilt = l1_tilt
                 if fj < m.rate_hz / 2.0:
-                    amp_v = min(amp_v, abs(C[row, j]) * a * abs(m.k_b / P(wj)) / max(norms["accel_tilt"], 1e-300))
-                if row == 0:
-                    vel_e += amp_v
-                else:
-                    vel_n += amp_v
+                    tilt = np.minimum(l1_tilt, abs(m.k_b / Pj) * an + l1_tilt * decay)
+                vib_tilt[row] = vib_tilt[row] + tilt
+                if row == 1:
+                    l1_rate = (1.0 + wdt) * norms["accel_rate"] * an / wj
+                    rate = l1_rate
+                    if fj < m.rate_hz / 2.0:
+                        rate = np.minimum(l1_rate, abs(m.k_b * wj / Pj) * an + l1_rate * decay)
+                    vib_rate = vib_rate + rate
+        pe, pn = vib_tilt[1], vib_tilt[0]
+        tilt_h = abs(J[2, 0]) * pe + abs(J[2, 1]) * pn
+        dist["roll"] = dist["roll"] + abs(J[0, 0]) * pe + abs(J[0, 1]) * pn
+        dist["pitch"] = dist["pitch"] + abs(J[1, 0]) * pe + abs(J[1, 1]) * pn
+        dist["heading_inst"] = dist["heading_inst"] + vib_rate / OcL + abs(tanL) * pn + tilt_h
+        # telescoped window mean: tau mean(w_E) = delta phi_E (accelerometer input)
+        dist["heading_avg"] = dist["heading_avg"] + np.minimum(2.0 * pe / tau, vib_rate) / OcL + abs(tanL) * pn + tilt_h
         amps = np.asarray(d.sway_rph_amplitude_deg) * DEG
         freqs = 2.0 * math.pi * np.asarray(d.sway_rph_frequency_hz)
         coning = 0.0
@@ -898,9 +916,6 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
                 if amps[i] > 0 and amps[j] > 0:
                     wm = max(freqs[i], freqs[j])
                     coning += 0.5 * amps[i] * amps[j] * wm * min(1.0, (wm * m.dt) ** 2 / 6.0)
-        vib = _bounded_angle_error(m, norms, 0.0, 0.0, 0.0, vel_e, vel_n, tau, J, tanL, OcL, wdt)
-        for o_ in _OUTPUTS:
-            dist[o_] = dist[o_] + vib[o_]
         if coning > 0:
             tilt = norms["drift_tilt"] * coning
             dist["roll"] = dist["roll"] + tilt
@@ -967,6 +982,9 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
             terms[o_][f"sigma_{n_}"] = np.broadcast_to(v, t.shape).copy()
         sigma_tot[o_] = np.where(on, sd, np.nan)
         total[o_] = np.where(on, b + CONFIDENCE_SIGMA * sd, np.nan)
+    for o_ in ("heading_inst", "heading_avg"):
+        # a heading error is wrapped to (-pi, pi]: a band of pi already admits every value
+        total[o_] = np.minimum(total[o_], np.pi)
     total["heading_avg"] = np.where(avg, total["heading_avg"], np.nan)
     published = np.where(avg, total["heading_avg"], total["heading_inst"])
     return Tolerance(t_s=t, roll_rad=total["roll"], pitch_rad=total["pitch"], heading_rad=published,

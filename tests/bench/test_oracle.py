@@ -467,3 +467,35 @@ def test_cli_oracle_prints_the_same_numbers_and_rejects_bad_input(tmp_path):
     assert out.returncode == 2 and out.stdout == ""
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "site.latitude_deg must satisfy |latitude| < 89, got 95.0" in lines[0]
+
+
+def test_vibration_and_raw_dither_terms_match_their_closed_forms():
+    # Level body, zero heading, an overdamped loop (damping 1.5: positive impulse responses, so
+    # the L1 norm of the low-pass is its DC gain 1), counts too fine to matter, 1000 Hz (w dt 3e-4)
+    base = override(load_scenario("gyro-bias"), {"imu.gyro.bias_dph": 0.0, "imu.rate_hz": 1000, "imu.gyro_weight_arcsec": 1e-4,
+                                                  "imu.accel_weight_mps": 1e-10, "alignment.corner_hz": 0.2,
+                                                  "alignment.damping": 1.5, "alignment.settle_s": None})
+    t = np.array([base.t_end_s])
+    w, k, k_b, g = loop(base)
+    # a 0.1 m/s^2, 20 Hz vibration along body y (= North): long after the start the pitch band
+    # holds the steady response |k_b / P(j w_v)| a, P(s) = s^2 + k s + w^2
+    a, wv = 0.1, 2 * math.pi * 20.0
+    vib = override(base, {"imu.disturbance.vibration_amplitude_mps2": [0.0, a, 0.0], "imu.disturbance.vibration_frequency_hz": 20.0})
+    steady = abs(k_b / complex(w ** 2 - wv ** 2, k * wv)) * a
+    term = oracle.tolerance(vib, t).terms["pitch"]["disturbance"][0]
+    assert term == pytest.approx(steady, rel=1e-6)  # the start-up part has decayed by e^(-40)
+    # the control rate follows the vibration velocity: |k_b j w_v / P(j w_v)| a = 1.3e-4 rad/s,
+    # 2.2 rad of instantaneous heading at 36.37 deg
+    rate = abs(k_b * wv / complex(w ** 2 - wv ** 2, k * wv)) * a
+    inst = oracle.tolerance(vib, t).terms["heading_inst"]["disturbance"][0]
+    assert inst == pytest.approx(rate / (OMEGA_IE * math.cos(L_PAPER)), rel=1e-6)
+    # ten times the vibration: the band would exceed pi, and a wrapped heading error needs no more
+    strong = override(vib, {"imu.disturbance.vibration_amplitude_mps2": [0.0, 1.0, 0.0]})
+    assert oracle.tolerance(strong, t).heading_inst_rad[0] == pytest.approx(math.pi, abs=1e-15)
+    # raw dither of amplitude A on every gyro: its accumulated angle is a bounded error +-A, which
+    # enters the tilt directly and through the low-pass (gain 1 each): 2 A (1 + w dt) on roll
+    A = 100.0 * ARCSEC
+    dit = override(base, {"imu.dither.amplitude_arcsec": 100.0, "imu.dither.output": "raw"})
+    assert oracle.tolerance(dit, t).terms["roll"]["dither_unstripped"][0] == pytest.approx(2 * A * (1 + w / 1000.0), rel=1e-4)
+    stripped = override(base, {"imu.dither.amplitude_arcsec": 100.0, "imu.dither.output": "stripped"})
+    assert oracle.tolerance(stripped, t).terms["roll"]["dither_unstripped"][0] == 0.0
