@@ -13,6 +13,7 @@ Thresholds are derived from the DUT's configuration (``bench.wiring.shim_config`
 """
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -582,6 +583,18 @@ def test_tolerated_faults_stay_within_the_oracles_tolerance(tmp_path):
     assert result["frames"]["imu_samples_lost"] == len(SAMPLE_MSGS)
     for axis in ("roll_rad", "pitch_rad", "heading_rad"):
         assert abs(result["error"][axis] - result["predicted"][axis]) <= result["tolerance"][axis], axis
+    # the manifest records each fault with the frames it touched, on the frames' time base
+    recs = json.loads((tmp_path / "manifest.json").read_text())["faults"]
+    assert [r["kind"] for r in recs] == [f["kind"] for f in faults]
+    for r, m in zip(recs, SAMPLE_MSGS):
+        k = int(round(r["start_s"] * RATE))
+        assert r["frames_touched"] == 1
+        assert r["touched"] == [{"t_s": pytest.approx(k * DT), "k": k, "frame_id": f"0x{C.spec(m).frame_id:X}",
+                                 "message": m, "action": "dropped"}]
+    logged = {(round(f.timestamp * RATE), f.arbitration_id) for f in can.LogReader(str(tmp_path / "frames.log"))}
+    assert all((t["k"], int(t["frame_id"], 16)) not in logged for r in recs[:len(SAMPLE_MSGS)] for t in r["touched"])
+    assert recs[-1]["frames_touched"] == sum(1 for f in can.LogReader(str(tmp_path / "frames.log"))
+                                             if f.arbitration_id == 0x7FF)
 
 
 def test_intolerable_stall_ends_in_fault(tmp_path):

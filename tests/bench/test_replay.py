@@ -423,6 +423,14 @@ def recorded_run(tmp_path_factory):
     return out
 
 
+def test_fd_run_with_a_restart_agrees_with_its_replay(tmp_path):
+    scen = override(BASE, {"imu.layout": "fd", "faults": [{"kind": "drop", "target": "IMU_SAMPLE", "start_s": 1.0, "count": 1},
+                                                           {"kind": "restart", "start_s": 2.0}]})
+    runner.run(scen, runner.RunOptions(out_dir=tmp_path, plot=False))
+    cmp = rp.compare_run(tmp_path)
+    assert cmp.agree and cmp.compared > 0
+
+
 def test_recorded_run_agrees_with_its_replay(recorded_run, capsys):
     cmp = rp.compare_run(recorded_run)
     assert cmp.agree and cmp.compared > 0
