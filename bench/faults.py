@@ -59,6 +59,7 @@ Kinds (parameters in brackets, defaults after ``=``):
 
 from __future__ import annotations
 
+import abc
 import difflib
 import math
 from dataclasses import dataclass
@@ -134,7 +135,7 @@ COMMON_KEYS = ("kind", "target", "start_s", "duration_s", "count")
 
 # ============================================================================ base class
 
-class Fault:
+class Fault(abc.ABC):
     """Base of every fault kind: window, target matching, touch records. See the module docstring."""
 
     KIND: ClassVar[str] = ""
@@ -187,8 +188,9 @@ class Fault:
             return frames
         return self._apply(frames, t_s, k)
 
+    @abc.abstractmethod
     def _apply(self, frames: list[can.Message], t_s: float, k: int) -> list[can.Message]:
-        raise NotImplementedError  # every kind overrides it
+        """The kind's effect on the frames of one sample at or after ``start_s``."""
 
     # ---------------------------------------------------------------- helpers for kinds
     @property
@@ -362,8 +364,9 @@ class _Hold(Fault):
         self._pending: list[tuple[int, int, can.Message]] = []  # (release k, order, frame)
         self._order = 0
 
+    @abc.abstractmethod
     def _delay_samples(self) -> int:
-        raise NotImplementedError
+        """Sample periods the next target frame is held."""
 
     def _apply(self, frames, t_s, k):
         active = self.in_window(t_s)

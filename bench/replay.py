@@ -11,8 +11,8 @@ The pipeline is ``source -> Transform -> sink``:
   against the DBC, ``--only`` / ``--exclude``, ``--strict``, ``--set`` and ``--resign``;
 - a sink: :class:`Player` sends on a bus at absolute deadlines of an injectable monotonic clock
   (``--speed``, ``--asap``), the same code path on every interface; or the frames go to a log
-  file or into an in-process DUT shim (:mod:`bench.compare`-style functions at the end of this
-  module: :func:`replay_into_shim`, :func:`compare_ins`, :func:`compare_run`).
+  file, or lock-step into an in-process DUT shim whose INS frames can be compared with a
+  recording's (:func:`replay_into_shim`, :func:`compare_ins`, :func:`compare_run`).
 
 Expressions in ``--set MSG.SIGNAL=EXPR`` are evaluated by :class:`Expression`, a walker over a
 whitelisted Python expression AST (numbers, ``t``, ``x``, arithmetic, comparisons, conditionals
@@ -22,7 +22,6 @@ and a fixed set of math functions); nothing is ever passed to ``eval``.
 from __future__ import annotations
 
 import ast
-import bisect
 import difflib
 import errno
 import json

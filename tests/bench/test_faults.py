@@ -15,10 +15,8 @@ Thresholds are derived from the DUT's configuration (``bench.wiring.shim_config`
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import can
-import numpy as np
 import pytest
 
 import dbc

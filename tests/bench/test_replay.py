@@ -5,7 +5,6 @@ import dataclasses
 import json
 import math
 import shutil
-from pathlib import Path
 
 import can
 import pytest
