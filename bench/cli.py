@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # sub-command modules, in the order `imu-bench --help` lists them
@@ -59,10 +60,16 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except (BenchError, dbc.DbcError) as err:
         print(f"imu-bench: {err}", file=sys.stderr)
-        return 2
+        return int(getattr(err, "exit_status", 2))
     except KeyboardInterrupt:
         print("imu-bench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into head and the like
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
 
 
 if __name__ == "__main__":

@@ -88,6 +88,7 @@ class MonitorCounts:
     error_frames: int = 0
     imu_samples_seen: int = 0
     imu_samples_missing: int = 0
+    imu_restarts: int = 0
     by_message: dict = field(default_factory=dict)
 
 
@@ -121,8 +122,13 @@ class Monitor:
             self.counts.imu_samples_seen += 1
         elif sc != self._last_sample_sc:
             step = (sc - self._last_sample_sc) % 65536
-            self._k_imu += step
             self.counts.imu_samples_seen += 1
+            if step > 32768:
+                # the counter went backwards: the IMU restarted (its counters from zero); the
+                # bench's time base goes on
+                self.counts.imu_restarts += 1
+                step = 1
+            self._k_imu += step
             self.counts.imu_samples_missing += max(0, step - 1)
         self._last_sample_sc = sc
 

@@ -28,7 +28,7 @@ import numpy as np
 import dbc
 from bench import wiring
 from bench.buses import BusSpec, open_bus, unique_virtual_channel
-from bench.errors import BenchError, BusError
+from bench.errors import BenchError, BusError, InputError
 from bench.monitor import Monitor
 from bench.recorder import Manifest, Recorder, StopSignals, TruthWriter
 from bench.report import Timeline, plot_run, summary_table, write_json, write_timeline
@@ -128,11 +128,11 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     imu_cfg = wiring.imu_config(scenario)
     shim_cfg = wiring.shim_config(scenario)
     gen = emulator.ImuGenerator(imu_cfg, np.random.default_rng(scenario.run.seed))
+    manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "in-process"))
+    faults = wiring.faults(scenario, contract, manifest)  # a bad [[faults]] table fails before any bus exists
     channel = unique_virtual_channel()
     imu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True, receive_own_messages=True)
-    manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "in-process"))
-    faults = wiring.faults(scenario, contract, manifest)
     tx = emulator.Transmitter(imu_bus, contract, imu_cfg, faults=faults)
     make_shim = opts.shim_factory or (lambda cfg, c, bus: dut_shim.Shim(cfg, c, tx_bus=bus))
     shim = make_shim(shim_cfg, contract, dut_bus) if opts.dut == "shim" else None
@@ -277,6 +277,9 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
     rate = float(scenario.imu.rate_hz)
     n_total = _end_samples(scenario, opts)
     t_end = n_total / rate
+    if scenario.faults:
+        raise InputError(f"{scenario.name}: [[faults]] are injected by the in-process runner only; "
+                         "run without -i/-c, or remove the [[faults]] tables for a run across processes")
     spec = opts.bus.resolved()
     spec = BusSpec(spec.interface, spec.channel, spec.bitrate, spec.data_bitrate, contract.is_fd, spec.extra)
     bus = open_bus(spec)

@@ -162,7 +162,7 @@ CASE_NAMES = list(_cases(_AnyName(), Path(".")))  # the names only; the files ar
 # buses; python-can then warns about buses left open ("VirtualBus was not properly shut down"), a
 # second stderr line. Fixed by building the faults before opening the buses in bench/runner.py (or
 # validating [[faults]] when the scenario loads); strict: this marker must go when that lands.
-KNOWN = {"scenario bad fault": pytest.mark.xfail(strict=True, reason="runner opens its buses before building faults")}
+KNOWN: dict = {}
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=KNOWN[n]) if n in KNOWN else n for n in CASE_NAMES])

@@ -1,8 +1,11 @@
 """`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar."""
 
+import fcntl
 import json
 import os
 import pty
+import struct
+import termios
 import subprocess
 import sys
 from pathlib import Path
@@ -54,16 +57,19 @@ def test_run_writes_every_artifact(paper_run):
 def test_log_rereads_with_the_counts_the_result_states(paper_run):
     out, _ = paper_run
     result = json.loads((out / "result.json").read_text())
-    imu_ids = set(range(0x100, 0x106))
+    sample_ids = set(range(0x100, 0x106))
+    imu_ids = sample_ids | {0x110}  # the six sample frames and IMU_STATUS
     ins_ids = {0x200, 0x201, 0x202, 0x203, 0x210, 0x211, 0x212, 0x213, 0x214}
-    n_imu = n_ins = n = 0
+    n_imu = n_ins = n = n_sample = 0
     for m in can.LogReader(str(out / "frames.log")):
         n += 1
         n_imu += m.arbitration_id in imu_ids
+        n_sample += m.arbitration_id in sample_ids
         n_ins += m.arbitration_id in ins_ids
     assert n_imu == result["frames"]["imu_sent"]
-    # 300 s at 100 Hz, six frames per sample in the classic layout
-    assert n_imu == 300 * 100 * 6
+    # 300 s at 100 Hz, six frames per sample in the classic layout, IMU_STATUS every 100 ms
+    assert n_sample == 300 * 100 * 6
+    assert n_imu - n_sample == 300 * 10
     assert n_ins == result["frames"]["ins_received"]
     assert n == result["frames"]["recorded"]
     assert result["frames"]["imu_samples_lost"] == 0 and result["frames"]["crc_errors"] == 0
@@ -78,6 +84,8 @@ def test_progress_bar_on_a_tty(tmp_path):
     # a pseudo-terminal as stdout/stderr: tqdm shows up once the run lasts longer than its 2 s delay
     pid, fd = pty.fork()
     if pid == 0:
+        # a real terminal has a size; a fresh pseudo-terminal says 0 x 0, where tqdm draws nothing
+        fcntl.ioctl(1, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
         os.execv(IMU_BENCH, [IMU_BENCH, "run", "paper-fig6-8", "--out", str(tmp_path / "r"), "--no-plot"])
     chunks = []
     while True:

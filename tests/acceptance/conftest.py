@@ -1,0 +1,39 @@
+"""Acceptance runs: the whole chain (emulator -> frames -> DUT shim -> INS frames -> bench), in process."""
+
+from pathlib import Path
+
+import pytest
+
+from bench import runner
+from bench.report import read_timeline
+from bench.scenario import load_scenario, override
+
+
+_CACHE: dict = {}
+
+
+def run_case(tmp_path: Path, name: str, changes: dict | None = None, **opts):
+    """Run a shipped scenario with overrides; identical plain runs are made once per session."""
+    key = (name, repr(sorted((changes or {}).items()))) if not opts else None
+    if key is not None and key in _CACHE:
+        return _CACHE[key]
+    out = _run(tmp_path, name, changes, **opts)
+    if key is not None:
+        _CACHE[key] = out
+    return out
+
+
+def _run(tmp_path: Path, name: str, changes: dict | None = None, **opts):
+    s = load_scenario(name)
+    if changes:
+        s = override(s, changes)
+    out = tmp_path / s.name
+    result = runner.run(s, runner.RunOptions(out_dir=out, plot=opts.pop("plot", False), **opts))
+    return s, result, read_timeline(out / "timeline.csv")
+
+
+@pytest.fixture(scope="session")
+def paper_runs(tmp_path_factory):
+    """The paper's case as specified (issue 5's file) and with negligible quantisation (paper-fine)."""
+    d = tmp_path_factory.mktemp("paper")
+    return {name: run_case(d, name, plot=True) for name in ("paper-fig6-8", "paper-fine", "paper-rise")}
