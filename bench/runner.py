@@ -322,6 +322,10 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                     if seen - last_seen >= 256:
                         progress.update(seen - last_seen)
                         last_seen = seen
+                    if monitor.last_row is not None and monitor.last_row.k >= n_total:
+                        # the DUT's output for the IMU's last sample is in: the run is over. What a
+                        # DUT says after its input stops (a timeout FAULT) is not part of the run.
+                        break
                     continue
                 if em.poll() is not None:
                     # the IMU is done; give the DUT one INS cycle (in bus time) to publish its last output

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -28,8 +29,9 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="DUT shim: an INS computer's self-alignment on a CAN bus")
-    p.add_argument("-i", "--interface", required=True, help="python-can interface (socketcan, virtual, udp_multicast, ...)")
-    p.add_argument("-c", "--channel", required=True, help="python-can channel (vcan0, ...)")
+    p.add_argument("-i", "--interface", default=None,
+                   help="python-can interface (socketcan, virtual, pcan, ...); default: python-can's configuration")
+    p.add_argument("-c", "--channel", default=None, help="python-can channel (vcan0, ...); default: python-can's configuration")
     p.add_argument("--config", required=True, type=Path, help="shim configuration: .json or .toml")
     p.add_argument("-b", "--bitrate", type=int, default=None, help="nominal bitrate in bit/s (where the interface takes one)")
     p.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
@@ -38,6 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0,
                    help="pacing factor of the run (2 = twice real time): scales the shim's deadlines")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (real time)")
+    p.add_argument("--summary", type=Path, default=None, metavar="FILE.json",
+                   help="at exit, write the counters, the alignment state and the fault bits as JSON")
+    p.add_argument("--ready-file", type=Path, default=None, metavar="FILE",
+                   help="create FILE once the bus is open and signals are handled (for a supervisor)")
     return p
 
 
@@ -95,7 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, dbc.DbcError) as err:
         print(f"{PROG}: {err}", file=sys.stderr)
         return 2
-    kwargs = {"interface": args.interface, "channel": args.channel, "receive_own_messages": False}
+    kwargs = {"receive_own_messages": False}
+    if args.interface is not None:
+        kwargs["interface"] = args.interface
+    if args.channel is not None:
+        kwargs["channel"] = args.channel
     if args.bitrate is not None:
         kwargs["bitrate"] = args.bitrate
     if args.fd:
@@ -112,6 +122,14 @@ def main(argv: list[str] | None = None) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        if args.ready_file is not None:
+            try:
+                tmp = args.ready_file.with_name(args.ready_file.name + ".tmp")
+                tmp.write_text(f"{os.getpid()}\n")
+                os.replace(tmp, args.ready_file)  # atomic: a reader never sees it half written
+            except OSError as err:
+                print(f"{PROG}: --ready-file {args.ready_file}: cannot write: {err.strerror or err}", file=sys.stderr)
+                return 2
         summary = run_on_bus(shim, bus, stop_event=stop, duration_s=args.duration, speed=args.speed)
     except can.CanError as err:
         print(f"{PROG}: bus error on {args.interface} channel {args.channel}: {err}", file=sys.stderr)
@@ -121,6 +139,14 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(s, h)
         bus.shutdown()
     print(f"{PROG}: {summary.line(shim)}", file=sys.stderr)
+    if args.summary is not None:
+        report = {"counters": dict(shim.counters), "state": shim.state.name.lower(), "fault_bits": shim.fault_bits,
+                  "streams": {k: getattr(v, "name", str(v)) for k, v in shim.stream_states.items()}}
+        try:
+            args.summary.write_text(json.dumps(report, indent=2) + "\n")
+        except OSError as err:
+            print(f"{PROG}: --summary {args.summary}: cannot write: {err.strerror or err}", file=sys.stderr)
+            return 2
     return 0
 
 
