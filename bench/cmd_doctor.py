@@ -13,13 +13,28 @@ def add_arguments(p) -> None:
 
 
 def _probe_interfaces() -> list[tuple[str, str]]:
+    import contextlib
+    import io
+    import logging
+
     import can
 
     out = []
-    for name in sorted(can.interfaces.VALID_INTERFACES):
-        try:
-            configs = can.detect_available_configs(interfaces=[name])
-        except Exception as err:  # a broken third-party backend must not stop the report
+    quiet = io.StringIO()
+    logging.disable(logging.CRITICAL)  # backends without their vendor library complain on import
+    try:
+        with contextlib.redirect_stdout(quiet), contextlib.redirect_stderr(quiet):
+            found = {}
+            for name in sorted(can.interfaces.VALID_INTERFACES):
+                try:
+                    found[name] = can.detect_available_configs(interfaces=[name])
+                except Exception as err:  # a broken third-party backend must not stop the report
+                    found[name] = err
+    finally:
+        logging.disable(logging.NOTSET)
+    for name, configs in found.items():
+        if isinstance(configs, Exception):
+            err = configs
             out.append((name, f"error: {str(err).splitlines()[0] if str(err) else type(err).__name__}"))
             continue
         if configs:

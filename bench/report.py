@@ -162,6 +162,8 @@ def plot_run(path: Path, cols: dict, pred=None, tol=None, title: str = "", marks
             vals = cols[f"{a}_err_rad"][settled] * scale
             if pred is not None:
                 vals = np.concatenate([vals, (np.broadcast_to(np.asarray(getattr(pred, f"{a}_err_rad"), float), t.shape) * scale)[settled]])
+                if a == "heading":  # keep the instantaneous prediction in view too
+                    vals = np.concatenate([vals, (np.broadcast_to(np.asarray(pred.heading_inst_err_rad, float), t.shape) * scale)[settled]])
             if marks and a in marks:
                 vals = np.concatenate([vals, np.array([v for _, v in marks[a]]) * scale])
             lo, hi = np.nanpercentile(vals, 0.5), np.nanpercentile(vals, 99.5)
