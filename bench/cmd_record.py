@@ -62,9 +62,13 @@ def run(args) -> int:
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     contract = dbc.load(args.layout)
-    bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
     summary = Summary(contract)
-    rec = Recorder(args.out)
+    rec = Recorder(args.out)  # a bad file name fails before the bus is opened
+    try:
+        bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
+    except BaseException:
+        rec.close()
+        raise
     t_end = time.monotonic() + args.duration if args.duration else None
     try:
         with StopSignals() as stop:
