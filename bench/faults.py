@@ -270,59 +270,74 @@ def _copy(frame: can.Message, **changes) -> can.Message:
     return can.Message(check=False, **kw)
 
 
-# ============================================================================ kinds
+class _PerFrame(Fault):
+    """A kind that acts on target frames one at a time.
 
-class Drop(Fault):
-    KIND = "drop"
-    PARAMS = {"rate": Param("float", 1.0, 0.0, 1.0, lo_open=True, doc="probability that a target frame is dropped")}
+    In the window, each frame that matches the target, while the count is not used up (and, with
+    ``NEEDS_SPEC``, only a frame the contract knows), goes to :meth:`_frame`, which returns the
+    frames to send in its place and the action recorded for it, or None to send it untouched.
+    Every other frame is sent as it is, in its place."""
+
+    NEEDS_SPEC: ClassVar[bool] = True  # False: unknown-ID frames (e.g. a flood's) are targets too with "all"
 
     def _apply(self, frames, t_s, k):
         if not self.in_window(t_s):
             return frames
-        rate = self.params["rate"]
         out = []
         for f in frames:
-            if self.matches(f) and (self.count is None or self.touched_total < self.count) \
-                    and (rate >= 1.0 or self.rng.random() < rate):
-                self.touch(t_s, k, f, "dropped")
+            spec = self.spec_of(f)
+            if not self.matches(f) or (self.count is not None and self.touched_total >= self.count) \
+                    or (self.NEEDS_SPEC and spec is None):
+                out.append(f)
                 continue
-            out.append(f)
+            done = self._frame(f, spec, t_s, k)
+            if done is None:
+                out.append(f)
+                continue
+            sent, action = done
+            out.extend(sent)
+            self.touch(t_s, k, f, action)
         return out
 
+    @abc.abstractmethod
+    def _frame(self, f: can.Message, spec: dbc.MessageSpec | None, t_s: float, k: int
+               ) -> tuple[list[can.Message], str] | None:
+        """(frames sent instead of target frame ``f``, action recorded), or None: ``f`` sent untouched."""
 
-class Stall(Fault):
+
+# ============================================================================ kinds
+
+class Drop(_PerFrame):
+    KIND = "drop"
+    NEEDS_SPEC = False
+    PARAMS = {"rate": Param("float", 1.0, 0.0, 1.0, lo_open=True, doc="probability that a target frame is dropped")}
+
+    def _frame(self, f, spec, t_s, k):
+        rate = self.params["rate"]
+        if rate < 1.0 and self.rng.random() >= rate:
+            return None
+        return [], "dropped"
+
+
+class Stall(_PerFrame):
     KIND = "stall"
+    NEEDS_SPEC = False
     DEFAULT_TARGET = "all"
     DURATION = "required"
     COUNT = "forbidden"
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            if self.matches(f):
-                self.touch(t_s, k, f, "not sent (sender silent)")
-            else:
-                out.append(f)
-        return out
+    def _frame(self, f, spec, t_s, k):
+        return [], "not sent (sender silent)"
 
 
-class Duplicate(Fault):
+class Duplicate(_PerFrame):
     KIND = "duplicate"
+    NEEDS_SPEC = False
     PARAMS = {"copies": Param("int", 1, 1, 100, doc="copies sent right after each target frame")}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
+    def _frame(self, f, spec, t_s, k):
         n = self.params["copies"]
-        for f in frames:
-            out.append(f)
-            if self.matches(f) and (self.count is None or self.touched_total < self.count):
-                out.extend(_copy(f) for _ in range(n))
-                self.touch(t_s, k, f, f"sent {n + 1} times")
-        return out
+        return [f, *(_copy(f) for _ in range(n))], f"sent {n + 1} times"
 
 
 class Reorder(Fault):
@@ -357,8 +372,10 @@ class Reorder(Fault):
         return {"held_at_end": sorted(self._held)}
 
 
-class _Hold(Fault):
+class _Hold(_PerFrame):
     """Holds target frames and releases them a whole number of samples later, restamped."""
+
+    NEEDS_SPEC = False
 
     def _bound(self):
         self._pending: list[tuple[int, int, can.Message]] = []  # (release k, order, frame)
@@ -368,19 +385,16 @@ class _Hold(Fault):
     def _delay_samples(self) -> int:
         """Sample periods the next target frame is held."""
 
+    def _frame(self, f, spec, t_s, k):
+        n = self._delay_samples()
+        if n <= 0:
+            return [f], "jitter below half a sample period: sent on time"
+        self._order += 1
+        self._pending.append((k + n, self._order, f))
+        return [], f"held back {n} sample period(s)"
+
     def _apply(self, frames, t_s, k):
-        active = self.in_window(t_s)
-        new = []
-        for f in frames:
-            if active and self.matches(f) and (self.count is None or self.touched_total < self.count):
-                n = self._delay_samples()
-                if n > 0:
-                    self._order += 1
-                    self._pending.append((k + n, self._order, f))
-                    self.touch(t_s, k, f, f"held back {n} sample period(s)")
-                    continue
-                self.touch(t_s, k, f, "jitter below half a sample period: sent on time")
-            new.append(f)
+        new = super()._apply(frames, t_s, k)  # held frames are released after the window too
         if not self._pending:
             return new
         due = sorted(p for p in self._pending if p[0] <= k)
@@ -419,37 +433,28 @@ class Jitter(_Hold):
         return int(round(self.rng.uniform(0.0, self.params["max_s"]) * self.rate_hz))
 
 
-class Corrupt(Fault):
+class Corrupt(_PerFrame):
     KIND = "corrupt"
     PARAMS = {"bits": Param("int", 1, 1, 64, doc="random payload bits flipped (CRC bytes excluded)"),
               "bit": Param("int", None, 0, 511, doc="flip exactly this payload bit instead")}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            crc0 = spec.e2e.crc_byte
-            crc_bits = set(range(crc0 * 8, crc0 * 8 + spec.e2e.profile.crc_bits))
-            allowed = [b for b in range(len(f.data) * 8) if b not in crc_bits]
-            if self.params.get("bit") is not None:
-                flips = [self.params["bit"] % (len(f.data) * 8)]
-            else:
-                n = min(self.params["bits"], len(allowed))
-                flips = sorted(int(allowed[i]) for i in self.rng.choice(len(allowed), size=n, replace=False))
-            raw = int.from_bytes(f.data, "little")
-            for b in flips:
-                raw ^= 1 << b
-            out.append(_copy(f, data=raw.to_bytes(len(f.data), "little")))
-            self.touch(t_s, k, f, f"flipped bit(s) {', '.join(map(str, flips))}; CRC left stale")
-        return out
+    def _frame(self, f, spec, t_s, k):
+        crc0 = spec.e2e.crc_byte
+        crc_bits = set(range(crc0 * 8, crc0 * 8 + spec.e2e.profile.crc_bits))
+        allowed = [b for b in range(len(f.data) * 8) if b not in crc_bits]
+        if self.params.get("bit") is not None:
+            flips = [self.params["bit"] % (len(f.data) * 8)]
+        else:
+            n = min(self.params["bits"], len(allowed))
+            flips = sorted(int(allowed[i]) for i in self.rng.choice(len(allowed), size=n, replace=False))
+        raw = int.from_bytes(f.data, "little")
+        for b in flips:
+            raw ^= 1 << b
+        return ([_copy(f, data=raw.to_bytes(len(f.data), "little"))],
+                f"flipped bit(s) {', '.join(map(str, flips))}; CRC left stale")
 
 
-class CorruptValidCrc(Fault):
+class CorruptValidCrc(_PerFrame):
     KIND = "corrupt_valid_crc"
     PARAMS = {"signal": Param("str", None, doc="the payload signal changed"),
               "offset": Param("float", None, doc="added to the signal's value"),
@@ -460,107 +465,68 @@ class CorruptValidCrc(Fault):
         self._with = frozenset(n for n in target_messages(self.contract, self.target)
                                if sig in self.contract.spec(n).payload_signals)
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
+    def _frame(self, f, spec, t_s, k):
+        if spec.name not in self._with:
+            return None
         name = self.params["signal"]
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or spec.name not in self._with or not self.matches(f) \
-                    or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            sig = self._sigs[spec.name][name]
-            signals = self.payload_of(spec, f)
-            old = signals[name]
-            new = self.params["value"] if self.params.get("value") is not None else old + self.params["offset"]
-            if sig.is_integer and not sig.signed:
-                new = int(round(new)) % (1 << sig.length)
-            else:
-                lo = sig.minimum if sig.minimum is not None else -math.inf
-                hi = sig.maximum if sig.maximum is not None else math.inf
-                new = min(max(new, lo), hi)
-                if sig.is_integer:
-                    new = int(round(new))
-            signals[name] = new
-            out.append(self.reencode(spec, f, signals, self.counter_of(spec, f)))
-            self.touch(t_s, k, f, f"{name} {old!r} -> {new!r}, CRC recomputed")
-        return out
+        sig = self._sigs[spec.name][name]
+        signals = self.payload_of(spec, f)
+        old = signals[name]
+        new = self.params["value"] if self.params.get("value") is not None else old + self.params["offset"]
+        if sig.is_integer and not sig.signed:
+            new = int(round(new)) % (1 << sig.length)
+        else:
+            lo = sig.minimum if sig.minimum is not None else -math.inf
+            hi = sig.maximum if sig.maximum is not None else math.inf
+            new = min(max(new, lo), hi)
+            if sig.is_integer:
+                new = int(round(new))
+        signals[name] = new
+        return [self.reencode(spec, f, signals, self.counter_of(spec, f))], f"{name} {old!r} -> {new!r}, CRC recomputed"
 
 
-class FreezeCounter(Fault):
+class FreezeCounter(_PerFrame):
     KIND = "freeze_counter"
 
     def _bound(self):
         self._frozen: dict[str, int] = {}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            c = self.counter_of(spec, f)
-            if spec.name not in self._frozen:
-                self._frozen[spec.name] = c
-                out.append(f)
-                continue
-            frozen = self._frozen[spec.name]
-            out.append(self.reencode(spec, f, self.payload_of(spec, f), frozen))
-            self.touch(t_s, k, f, f"E2E counter {c} -> {frozen} (frozen)")
-        return out
+    def _frame(self, f, spec, t_s, k):
+        c = self.counter_of(spec, f)
+        if spec.name not in self._frozen:  # the first frame of the window sets the frozen value
+            self._frozen[spec.name] = c
+            return None
+        frozen = self._frozen[spec.name]
+        return [self.reencode(spec, f, self.payload_of(spec, f), frozen)], f"E2E counter {c} -> {frozen} (frozen)"
 
 
-class JumpCounter(Fault):
+class JumpCounter(_PerFrame):
     KIND = "jump_counter"
     PARAMS = {"by": Param("int", 5, 1, 255, doc="added to the E2E counter (modulo the profile's counter range)")}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            c = self.counter_of(spec, f)
-            new = (c + self.params["by"]) % spec.e2e.profile.counter_modulus
-            out.append(self.reencode(spec, f, self.payload_of(spec, f), new))
-            self.touch(t_s, k, f, f"E2E counter {c} -> {new}")
-        return out
+    def _frame(self, f, spec, t_s, k):
+        c = self.counter_of(spec, f)
+        new = (c + self.params["by"]) % spec.e2e.profile.counter_modulus
+        return [self.reencode(spec, f, self.payload_of(spec, f), new)], f"E2E counter {c} -> {new}"
 
 
-class WrongDlc(Fault):
+class WrongDlc(_PerFrame):
     KIND = "wrong_dlc"
     PARAMS = {"length_bytes": Param("int", None, 0, 64, doc="payload length sent (default: the DBC length - 1)")}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            n = self.params.get("length_bytes")
-            if n is None:
-                n = spec.length - 1
-                if spec.is_fd:
-                    n = max(x for x in FD_LENGTHS if x < spec.length)
-            data = bytes(f.data)[:n] + bytes(max(0, n - len(f.data)))
-            out.append(_copy(f, data=data))
-            self.touch(t_s, k, f, f"sent with {n} data bytes (DBC: {spec.length})")
-        return out
+    def _frame(self, f, spec, t_s, k):
+        n = self.params.get("length_bytes")
+        if n is None:
+            n = spec.length - 1
+            if spec.is_fd:
+                n = max(x for x in FD_LENGTHS if x < spec.length)
+        data = bytes(f.data)[:n] + bytes(max(0, n - len(f.data)))
+        return [_copy(f, data=data)], f"sent with {n} data bytes (DBC: {spec.length})"
 
 
-class WrongId(Fault):
+class WrongId(_PerFrame):
     KIND = "wrong_id"
+    NEEDS_SPEC = False
     PARAMS = {"as_message": Param("str", None, doc="send the bytes under this DBC message's ID"),
               "as_id": Param("id", None, doc="or under this ID"),
               "mode": Param("str", "replace", choices=("replace", "copy"),
@@ -574,46 +540,28 @@ class WrongId(Fault):
             i = self.params["as_id"]
             self._to = (i, i > 0x7FF, None)
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
+    def _frame(self, f, spec, t_s, k):
         fid, ext, fd = self._to
-        for f in frames:
-            if not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            if self.params["mode"] == "copy":
-                out.append(f)
-            out.append(_copy(f, arbitration_id=fid, is_extended_id=ext, is_fd=f.is_fd if fd is None else fd))
-            self.touch(t_s, k, f, f"{'copied' if self.params['mode'] == 'copy' else 'sent'} under ID 0x{fid:X}")
-        return out
+        moved = _copy(f, arbitration_id=fid, is_extended_id=ext, is_fd=f.is_fd if fd is None else fd)
+        if self.params["mode"] == "copy":
+            return [f, moved], f"copied under ID 0x{fid:X}"
+        return [moved], f"sent under ID 0x{fid:X}"
 
 
-class WrongDataId(Fault):
+class WrongDataId(_PerFrame):
     KIND = "wrong_data_id"
     PARAMS = {"data_id": Param("int", None, 0, 0xFFFF, doc="Data ID the CRC is computed with (default: the message's xor 1)")}
 
-    def _apply(self, frames, t_s, k):
-        if not self.in_window(t_s):
-            return frames
-        out = []
-        for f in frames:
-            spec = self.spec_of(f)
-            if spec is None or not self.matches(f) or (self.count is not None and self.touched_total >= self.count):
-                out.append(f)
-                continue
-            e = spec.e2e
-            did = self.params.get("data_id")
-            if did is None:
-                did = e.data_id ^ 1
-            n = e.profile.crc_bits // 8
-            data = bytearray(f.data)
-            body = bytes(data[: e.crc_byte]) + bytes(data[e.crc_byte + n:])
-            data[e.crc_byte: e.crc_byte + n] = e.profile.compute(body, did).to_bytes(n, "little")
-            out.append(_copy(f, data=bytes(data)))
-            self.touch(t_s, k, f, f"CRC computed with Data ID 0x{did:04X} (DBC: 0x{e.data_id:04X})")
-        return out
+    def _frame(self, f, spec, t_s, k):
+        e = spec.e2e
+        did = self.params.get("data_id")
+        if did is None:
+            did = e.data_id ^ 1
+        n = e.profile.crc_bits // 8
+        data = bytearray(f.data)
+        body = bytes(data[: e.crc_byte]) + bytes(data[e.crc_byte + n:])
+        data[e.crc_byte: e.crc_byte + n] = e.profile.compute(body, did).to_bytes(n, "little")
+        return [_copy(f, data=bytes(data))], f"CRC computed with Data ID 0x{did:04X} (DBC: 0x{e.data_id:04X})"
 
 
 class Flood(Fault):
