@@ -270,13 +270,9 @@ def wrap_pi(angle_rad: float) -> float:
     return a
 
 
-def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
-    """The final INS state and attitude in a recorded log (any python-can log format).
-
-    The layout follows the frames: any CAN FD frame means the FD contract. An attitude counts
-    only when all messages of the ``ins_attitude`` stream arrived with a good CRC for the same
-    ``SampleCounter`` (the classic layout spreads roll, pitch and heading over three frames).
-    """
+def _ins_outputs(log_path: str | os.PathLike):
+    """(layout, events, frame count): events are ("state", SampleCounter, AlignState) and
+    ("attitude", SampleCounter, signals) in the log's order, attitude only once complete."""
     import can
 
     import dbc
@@ -287,38 +283,78 @@ def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
     checker = contract.checker()
     parts_needed = set(contract.streams["ins_attitude"])
     pending: dict[int, dict[str, dict]] = {}
-    last_attitude: tuple[int, dict] | None = None
-    records = 0
-    state: int | None = None
-    state_frames = 0
+    events = []
     for f in frames:
         r = checker.check(f)
         if r.signals is None or r.stream not in ("ins_state", "ins_attitude"):
             continue
-        if r.stream == "ins_state":
-            state = int(r.signals["AlignState"])
-            state_frames += 1
-            continue
         sc = int(r.signals[dbc.SAMPLE_COUNTER])
+        if r.stream == "ins_state":
+            events.append(("state", sc, int(r.signals["AlignState"])))
+            continue
         parts = pending.setdefault(sc, {})
         parts[r.name] = r.signals
         if set(parts) == parts_needed:
             merged: dict = {}
             for p in parts.values():
                 merged.update(p)
-            last_attitude = (sc, merged)
-            records += 1
+            events.append(("attitude", sc, merged))
             del pending[sc]
             for old in [k for k in pending if (sc - k) % 65536 < 32768 and k != sc]:
                 del pending[old]  # older incomplete records can no longer complete in order
-    if last_attitude is None or state is None:
-        raise AssertionError(f"{log_path}: no complete INS attitude record ({records}) or no INS_STATE "
-                             f"frame ({state_frames}) in {len(frames)} frames")
-    sc, sig = last_attitude
+    return layout, events, len(frames)
+
+
+def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
+    """The final INS state and attitude in a recorded log (any python-can log format).
+
+    The layout follows the frames: any CAN FD frame means the FD contract. An attitude counts
+    only when all messages of the ``ins_attitude`` stream arrived with a good CRC for the same
+    ``SampleCounter`` (the classic layout spreads roll, pitch and heading over three frames).
+    """
+    layout, events, n_frames = _ins_outputs(log_path)
+    attitudes = [e for e in events if e[0] == "attitude"]
+    states = [e for e in events if e[0] == "state"]
+    if not attitudes or not states:
+        raise AssertionError(f"{log_path}: no complete INS attitude record ({len(attitudes)}) or no INS_STATE "
+                             f"frame ({len(states)}) in {n_frames} frames")
+    _, sc, sig = attitudes[-1]
+    state = states[-1][2]
     return InsFinal(layout=layout, sample_counter=sc, align_state=state,
                     align_state_name=ALIGN_STATE_NAMES.get(state, f"state{state}"),
                     roll_rad=float(sig["Roll"]), pitch_rad=float(sig["Pitch"]), heading_rad=float(sig["Heading"]),
-                    ins_state_frames=state_frames, ins_attitude_records=records)
+                    ins_state_frames=len(states), ins_attitude_records=len(attitudes))
+
+
+@dataclasses.dataclass(frozen=True)
+class InsRecord:
+    """The INS output computed from one IMU sample: its first INS_STATE and first complete attitude."""
+
+    sample_counter: int
+    align_state: int | None
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+
+    @property
+    def align_state_name(self) -> str | None:
+        return None if self.align_state is None else ALIGN_STATE_NAMES.get(self.align_state, f"state{self.align_state}")
+
+
+def decode_ins_records(log_path: str | os.PathLike) -> dict[int, InsRecord]:
+    """Every INS output of a log by ``SampleCounter`` (first occurrence: later repeats of a held
+    output, e.g. after the IMU stopped, do not overwrite what was computed from the sample)."""
+    _, events, _ = _ins_outputs(log_path)
+    first_state: dict[int, int] = {}
+    for kind, sc, value in events:
+        if kind == "state":
+            first_state.setdefault(sc, value)
+    out: dict[int, InsRecord] = {}
+    for kind, sc, sig in events:
+        if kind == "attitude" and sc not in out:
+            out[sc] = InsRecord(sc, first_state.get(sc), float(sig["Roll"]), float(sig["Pitch"]),
+                                float(sig["Heading"]))
+    return out
 
 
 def check_ins(run: ScenarioRun | str | os.PathLike, *, truth: Mapping[str, float] | None = None,

@@ -55,6 +55,7 @@ from bench.errors import SocketCANUnavailable
 from bench.socketcan_guest import atomic_write_json as _atomic_write_json
 from bench.socketcan_guest import first_line as _first_line
 from bench.socketcan_guest import read_json as _read_json
+from bench.socketcan_guest import signal_command as _signal_command
 
 DEFAULT_CHANNELS = ("vcan0", "vcan1")
 CANFD_MTU = 72  # struct canfd_frame: a CAN FD capable interface
@@ -697,7 +698,8 @@ class CommandHandle:
     """A command started in the background by a session (on the host or inside the guest).
 
     ``wait(timeout_s)`` raises :class:`subprocess.TimeoutExpired` like ``Popen.wait``; the
-    signal methods go to the command's process group (each command gets its own session).
+    signal methods go to the command's process group (each command gets its own session), and
+    ``kill()`` also to every descendant, even one that started a session of its own.
     """
 
     args: list[str]
@@ -772,10 +774,7 @@ class HostHandle(CommandHandle):
 
     def send_signal(self, sig: int) -> None:
         if self.poll() is None:
-            try:
-                os.killpg(self.pid, sig)
-            except ProcessLookupError:
-                pass
+            _signal_command(self.pid, sig)
 
 
 class GuestHandle(CommandHandle):

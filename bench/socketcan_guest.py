@@ -24,6 +24,41 @@ from pathlib import Path
 from typing import Sequence
 
 
+def process_tree(pid: int) -> list[int]:
+    """``pid`` and all its descendants (from /proc), parents before children."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop(0)
+        out.append(p)
+        todo.extend(children.get(p, ()))
+    return out
+
+
+def signal_command(pid: int, sig: int) -> None:
+    """Signal a command started in its own session: its process group; with SIGKILL also every
+    descendant and their groups, so that children which started sessions of their own (the
+    bench's runner does, for the emulator and the DUT shim) are not left running on the bus."""
+    tree = process_tree(pid) if sig == signal.SIGKILL else [pid]
+    for p in tree:
+        try:
+            if os.getpgid(p) == p:
+                os.killpg(p, sig)  # once per group: a SIGINT delivered twice interrupts the cleanup
+            elif sig == signal.SIGKILL:
+                os.kill(p, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 def first_line(text: str) -> str:
     for line in (text or "").splitlines():
         if line.strip():
@@ -140,10 +175,7 @@ def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> in
             path.unlink(missing_ok=True)
             child = children.get((req or {}).get("id"))
             if child is not None and child.proc.poll() is None:
-                try:
-                    os.killpg(child.proc.pid, int(req["signal"]))
-                except ProcessLookupError:
-                    pass
+                signal_command(child.proc.pid, int(req["signal"]))
         for cmd_id, child in list(children.items()):
             rc = child.proc.poll()
             if rc is not None:
@@ -156,20 +188,14 @@ def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> in
         if not stopping and (spool / "shutdown").exists():
             stopping = True
             for child in children.values():
-                try:
-                    os.killpg(child.proc.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
+                signal_command(child.proc.pid, signal.SIGTERM)
             kill_at = time.monotonic() + 2.0
         if stopping:
             if not children:
                 break
             if time.monotonic() > kill_at:
                 for child in children.values():
-                    try:
-                        os.killpg(child.proc.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
+                    signal_command(child.proc.pid, signal.SIGKILL)
         try:
             select.select([wake_r], [], [], poll_s)
             while os.read(wake_r, 512):

@@ -215,8 +215,10 @@ def contract_frame_rate_hz(layout: str, imu_rate_hz: float = 100.0) -> float:
 
 def run_scenario_over(session: HostSession, scenario: str, out_dir: Path, *, speed: float, duration_s: float,
                       channel: str | None = None, timeout_s: float | None = None, extra: Sequence[str] = ()
-                      ) -> tuple[subprocess.CompletedProcess, dict | None]:
-    """``imu-bench run SCENARIO -i socketcan -c CH --speed S --duration D`` where the channel lives."""
+                      ) -> tuple[subprocess.CompletedProcess, dict | None, dict | None]:
+    """``imu-bench run SCENARIO -i socketcan -c CH --speed S --duration D`` where the channel lives.
+
+    Returns the process, the parsed ``result.json`` and the emulator's summary (None if absent)."""
     channel = channel or session.channels[0]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -224,11 +226,13 @@ def run_scenario_over(session: HostSession, scenario: str, out_dir: Path, *, spe
             repr(float(speed)), "--duration", repr(float(duration_s)), "--out", str(out_dir / "run"), "--json",
             str(out_dir / "result.json"), "--quiet", "--no-plot", *extra]
     r = session.run(argv, timeout_s=timeout_s if timeout_s is not None else duration_s / speed + 180.0)
-    return r, read_json(out_dir / "result.json")
+    return r, read_json(out_dir / "result.json"), read_json(out_dir / "run" / "emulator-summary.json")
 
 
-def run_sustained(result: Mapping | None) -> tuple[bool, str]:
-    """Whether a paced run lost nothing and kept its pace, and if not, why."""
+def run_sustained(result: Mapping | None, tx: Mapping | None = None) -> tuple[bool, str]:
+    """Whether a paced run was sustained, and why not: no frame lost or dropped anywhere (bench,
+    DUT shim, transmitter) and a passing verdict, i.e. the DUT shim's own timing supervision
+    (deadlines scaled by the speed) accepted the stream. The transmitter's lateness is reported."""
     if result is None:
         return False, "no result.json"
     f = result.get("frames") or {}
@@ -237,15 +241,16 @@ def run_sustained(result: Mapping | None) -> tuple[bool, str]:
     dut = result.get("dut_counters") or {}
     bad.update({f"dut.{k}": dut[k] for k in ("imu_samples_lost", "e2e_frames_lost", "imu_samples_incomplete")
                 if dut.get(k)})
-    tx = (result.get("run") or {}).get("tx") or {}
+    tx = tx or {}
     if tx.get("tx_drops"):
         bad["tx_drops"] = tx["tx_drops"]
-    if tx.get("lateness_p99_s") is not None and tx.get("nominal_period_s"):
-        if tx["lateness_p99_s"] > tx["nominal_period_s"]:  # a sample later than one period: the pace is lost
-            bad["tx_lateness_p99_ms"] = round(tx["lateness_p99_s"] * 1e3, 3)
+    if result.get("verdict") != "pass":
+        bad["verdict"] = f"{result.get('verdict')} ({'; '.join(result.get('reasons') or [])[:160]})"
+    late = (f", transmitter lateness p99 {tx['lateness_p99_s'] * 1e3:.2f} ms at a {tx['nominal_period_s'] * 1e3:.2f} ms "
+            f"period" if tx.get("lateness_p99_s") is not None and tx.get("nominal_period_s") else "")
     if bad:
-        return False, ", ".join(f"{k} {v}" for k, v in bad.items())
-    return True, f"lateness p99 {tx.get('lateness_p99_s', float('nan')) * 1e3:.2f} ms"
+        return False, ", ".join(f"{k} {v}" for k, v in bad.items()) + late
+    return True, "no loss, verdict pass" + late
 
 
 def zero_loss_speed(session: HostSession, scenario: str, speeds: Sequence[float], *, duration_s: float,
@@ -254,9 +259,14 @@ def zero_loss_speed(session: HostSession, scenario: str, speeds: Sequence[float]
     """The highest of the ascending ``speeds`` at which :func:`run_sustained` holds (stops at the first that fails)."""
     best = None
     for speed in speeds:
-        r, res = run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
-                                   duration_s=duration_s, channel=channel)
-        ok, why = run_sustained(res) if r.returncode in (0, 1) else (False, first_line(r.stderr) or str(r.returncode))
+        try:
+            r, res, tx = run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
+                                           duration_s=duration_s, channel=channel)
+        except subprocess.TimeoutExpired as err:
+            ok, why, res = False, f"the run did not end within {err.timeout:.0f} s", None
+        else:
+            ok, why = run_sustained(res, tx) if r.returncode in (0, 1) else \
+                (False, first_line(r.stderr) or f"exit status {r.returncode}")
         if log is not None:
             log(speed, ok, why, res)
         if not ok:
@@ -276,8 +286,8 @@ def emulator_periods(session: HostSession, scenario: str, work_dir: Path, *, dur
     dump = session.spawn(["candump", "-L", f"{channel},{spec.frame_id:03X}:7FF"])
     time.sleep(0.3 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.05)
     try:
-        r, res = run_scenario_over(session, scenario, Path(work_dir) / "periods", speed=1.0, duration_s=duration_s,
-                                   channel=channel)
+        r, _, _ = run_scenario_over(session, scenario, Path(work_dir) / "periods", speed=1.0,
+                                    duration_s=duration_s, channel=channel)
     finally:
         dump.stop(10.0)
     if r.returncode not in (0, 1):
@@ -295,7 +305,7 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
     (both layouts) against the transport's own zero-loss frame rate, and cangen periods against the
     emulator's paced transmitter on the same channel, all measured in one provider session."""
     duration_s = 20.0 if quick else 60.0
-    speeds = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+    speeds = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     rows = []
     work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-socketcan-"))
     try:

@@ -598,6 +598,19 @@ def test_decode_ins_log_ignores_an_incomplete_classic_record(tmp_path):
     assert final.sample_counter == 1 and final.roll_rad == pytest.approx(0.1, abs=0.5e-8)
 
 
+def test_decode_ins_records_keeps_the_first_output_of_each_sample(tmp_path):
+    # sample 2 is published twice: computed as FINE, then held and re-sent as FAULT (IMU gone)
+    log = _ins_log(tmp_path / "a.log", "classic", [(1, 0.1, 0.2, 0.3), (2, 0.4, 0.5, 0.6)], state=2)
+    held = _ins_log(tmp_path / "b.log", "classic", [(2, 0.7, 0.8, 0.9)], state=4)
+    with can.Logger(str(tmp_path / "both.log")) as out:
+        for f in list(can.LogReader(str(log))) + list(can.LogReader(str(held))):
+            out(f)
+    recs = plugin.decode_ins_records(tmp_path / "both.log")
+    assert sorted(recs) == [1, 2]
+    assert recs[2].align_state_name == "fine" and recs[2].roll_rad == pytest.approx(0.4, abs=0.5e-8)
+    assert plugin.decode_ins_log(tmp_path / "both.log").align_state_name == "fault"  # the last word
+
+
 def test_check_ins_passes_within_and_fails_beyond_tolerance(tmp_path):
     log = _ins_log(tmp_path / "r.log", "classic", [(5, 1e-5, -1e-5, 2e-3)])
     truth = {"roll_rad": 0.0, "pitch_rad": 0.0, "heading_rad": 0.0}
@@ -674,3 +687,31 @@ def test_cli_bad_input_is_one_line_and_status_2(args, message):
     r = _cli(*args)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and message in r.stderr and "Traceback" not in r.stderr
+
+
+SESSION_LEADER = r"""
+import subprocess, sys, time
+# like the bench's runner: a child in a session of its own, then wait
+child = subprocess.Popen(["sleep", "120"], start_new_session=True)
+print(child.pid, flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.mark.parametrize("where", ["host", "guest-server"])
+def test_kill_reaches_children_in_sessions_of_their_own(where, tmp_path, request):
+    session = sc.HostSession().start() if where == "host" else request.getfixturevalue("server_session")
+    try:
+        h = session.spawn([sys.executable, "-c", SESSION_LEADER])
+        _wait_for(h.stdout_path, "\n")
+        grandchild = int(h.stdout.split()[0])
+        assert sc._pid_alive(grandchild)
+        h.kill()
+        assert h.wait(20) == -signal.SIGKILL
+        deadline = time.monotonic() + 10
+        while sc._pid_alive(grandchild):  # killed, and reaped by init once orphaned
+            assert time.monotonic() < deadline, "the grandchild in its own session survived kill()"
+            time.sleep(0.02)
+    finally:
+        if where == "host":
+            session.close()
