@@ -304,28 +304,32 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
     """``imu-bench perf`` rows: the paper's scenario over SocketCAN at the highest zero-loss pacing speed
     (both layouts) against the transport's own zero-loss frame rate, and cangen periods against the
     emulator's paced transmitter on the same channel, all measured in one provider session."""
-    duration_s = 20.0 if quick else 60.0
-    speeds = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0)
+    # quick: a smoke test of the whole path in well under a minute (two speeds, short runs)
+    duration_s = 8.0 if quick else 60.0
+    speeds = (2.0, 8.0) if quick else (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0)
+    rates = (1000, 3000) if quick else (1000, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 6000, 8000)
     rows = []
     work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-socketcan-"))
     try:
         with SocketCANSession(DEFAULT_CHANNELS) as s:
             where = f"{s.kind}" + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
-            transport = zero_loss_rate(s, (1000, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 6000, 8000),
-                                       duration_s=3.0 if quick else 10.0, receivers=2)
+            transport = zero_loss_rate(s, rates, duration_s=1.0 if quick else 10.0, receivers=2)
             for layout, scenario in (("classic", "paper-fig6-8"), ("fd", "paper-fd")):
                 per_1x = contract_frame_rate_hz(layout)
-                best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout)
+                stopped: list[str] = []
+                best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout,
+                                       log=lambda sp, ok, why, _res: None if ok else stopped.append(f"{sp:g}x: {why}"))
                 ceiling = transport / per_1x if transport else None
                 rows.append(_row("6 SocketCAN", f"highest zero-loss pacing speed, {scenario} ({layout}, 100 Hz, "
                                  f"{per_1x:.0f} frames/s at 1x) over {where}", best, "x real time",
                                  "python-can sender + 2 receivers, zero-loss frame rate / frames per 1x",
                                  None if ceiling is None else round(ceiling, 2),
                                  None if (best is None or not ceiling) else best / ceiling,
-                                 "the tier runs at half of it", "higher is better; speeds probed "
-                                 + ", ".join(f"{v:g}" for v in speeds) + f", {duration_s:g} s of IMU time each"))
-            cg = measure_cangen_periods(s, gap_ms=10.0, count=200 if quick else 500)
-            em = emulator_periods(s, "paper-fig6-8", work, duration_s=3.0 if quick else 6.0)
+                                 "the tier runs at 3x classic, 6x FD", "higher is better; speeds probed "
+                                 + ", ".join(f"{v:g}" for v in speeds) + f", {duration_s:g} s of IMU time each"
+                                 + (f"; stopped at {stopped[0]}" if stopped else "")))
+            cg = measure_cangen_periods(s, gap_ms=10.0, count=100 if quick else 500)
+            em = emulator_periods(s, "paper-fig6-8", work, duration_s=2.0 if quick else 6.0)
             rows.append(_row("6 SocketCAN", f"cangen -g 10 period p99 on {s.channels[0]} ({where})", cg.p99_ms, "ms",
                              "emulator paced transmitter, IMU_GYRO_X at 100 Hz, p99", em.p99_ms, cg.p99_ms / em.p99_ms,
                              "", f"cangen mean {cg.mean_ms:.3f} std {cg.std_ms:.3f} max {cg.max_ms:.3f}; emulator mean "
