@@ -18,6 +18,20 @@ import dbc
 
 ALIGN_STATES = {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}
 
+_OK, _INITIAL, _OK_SOME_LOST = dbc.Status.OK, dbc.Status.INITIAL, dbc.Status.OK_SOME_LOST
+_BAD_CRC, _REPEATED, _WRONG_SEQUENCE = dbc.Status.BAD_CRC, dbc.Status.REPEATED, dbc.Status.WRONG_SEQUENCE
+_WRONG_LENGTH, _REMOTE_FRAME, _ERROR_FRAME = dbc.Status.WRONG_LENGTH, dbc.Status.REMOTE_FRAME, dbc.Status.ERROR_FRAME
+
+# what the monitor does with a message, by its stream (small ints, compared by identity)
+_IMU_SAMPLE, _IMU_OTHER, _INS_STATE, _INS_DIAG, _INS_ATTITUDE, _INS_OTHER = range(6)
+_INS_KINDS = {"ins_state": _INS_STATE, "ins_diag": _INS_DIAG, "ins_attitude": _INS_ATTITUDE}
+
+
+def _kind_of(stream: str, is_imu_sample_msg: bool) -> int:
+    if stream.startswith("imu"):
+        return _IMU_SAMPLE if is_imu_sample_msg else _IMU_OTHER
+    return _INS_KINDS.get(stream, _INS_OTHER)
+
 
 def wrap_pi(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
@@ -105,6 +119,10 @@ class Monitor:
         self.counts = MonitorCounts()
         self._imu_sample_msgs = set(contract.streams["imu_sample"])
         self._att_msgs = contract.streams["ins_attitude"]
+        # per message name, what on_frame does with it (one dict lookup instead of string tests)
+        self._kind = {m.name: _kind_of(m.stream, m.name in self._imu_sample_msgs) for m in contract.messages}
+        self._n_diag_signals = len(contract.stream_signals("ins_diag")) if "ins_diag" in contract.streams else 0
+        self._check = self.checker.check
         self._pending_att: dict[int, dict] = {}
         self._diag: dict[int, dict] = {}
         self._pending_diag: dict[int, dict] = {}
@@ -139,50 +157,59 @@ class Monitor:
         return self._k_imu - ((self._k_imu - sc) % 65536)
 
     def on_frame(self, frame: can.Message) -> None:
-        r = self.checker.check(frame)
+        r = self._check(frame)
+        spec = r.spec
+        counts = self.counts
+        if spec is None:  # only error frames and unknown IDs carry no message spec
+            if r.status is _ERROR_FRAME:
+                counts.error_frames += 1
+            else:
+                counts.unknown_frames += 1
+            return
         st = r.status
-        if st == dbc.Status.ERROR_FRAME:
-            self.counts.error_frames += 1
-            return
-        if st == dbc.Status.UNKNOWN_ID:
-            self.counts.unknown_frames += 1
-            return
-        name = r.spec.name
-        mc = self.counts.by_message.get(name)
+        name = spec.name
+        mc = counts.by_message.get(name)
         if mc is None:
-            mc = self.counts.by_message[name] = StreamCounts()
+            mc = counts.by_message[name] = StreamCounts()
         mc.frames += 1
-        if st == dbc.Status.BAD_CRC:
-            mc.bad_crc += 1
-        elif st in (dbc.Status.REPEATED, dbc.Status.WRONG_SEQUENCE):
-            mc.counter_errors += 1
-        elif st in (dbc.Status.WRONG_LENGTH, dbc.Status.REMOTE_FRAME):
-            mc.other += 1
-        mc.lost_frames += r.lost
-        stream = r.spec.stream
-        if stream.startswith("imu"):
-            self.counts.imu_frames += 1
-            if name in self._imu_sample_msgs and r.signals is not None and st != dbc.Status.BAD_CRC:
-                self._note_imu_counter(r.signals["SampleCounter"])
+        if st is not _OK:
+            if st is _BAD_CRC:
+                mc.bad_crc += 1
+            elif st is _REPEATED or st is _WRONG_SEQUENCE:
+                mc.counter_errors += 1
+            elif st is _WRONG_LENGTH or st is _REMOTE_FRAME:
+                mc.other += 1
+            mc.lost_frames += r.lost
+        kind = self._kind[name]
+        if kind is _IMU_SAMPLE:
+            counts.imu_frames += 1
+            s = r.signals
+            if s is not None:  # decoded: the CRC was good
+                sc = s["SampleCounter"]
+                if sc != self._last_sample_sc:
+                    self._note_imu_counter(sc)
             return
-        self.counts.ins_frames += 1
-        if not r.usable:
+        if kind is _IMU_OTHER:
+            counts.imu_frames += 1
+            return
+        counts.ins_frames += 1
+        if st is not _OK and st is not _INITIAL and st is not _OK_SOME_LOST:  # not usable
             return
         s = r.signals
-        if stream == "ins_state":
+        if kind is _INS_STATE:
             self.last_state = s
             state = ALIGN_STATES.get(s["AlignState"], f"state{s['AlignState']}")
             if not self.states_seen or self.states_seen[-1][1] != state:
                 self.states_seen.append((self.k_of(s["SampleCounter"]) / self.rate_hz, state))
-        elif stream == "ins_diag":
+        elif kind is _INS_DIAG:
             sc = s["SampleCounter"]
             rec = self._pending_diag.setdefault(sc, {})
             rec.update(s)
-            if len(rec) >= len(self.contract.stream_signals("ins_diag")):
+            if len(rec) >= self._n_diag_signals:
                 self._diag = {sc: self._pending_diag.pop(sc)}
                 self._pending_diag.clear()
                 self._emit_ready()
-        elif stream == "ins_attitude":
+        elif kind is _INS_ATTITUDE:
             sc = s["SampleCounter"]
             rec = self._pending_att.setdefault(sc, {})
             rec.update(s)
@@ -195,7 +222,7 @@ class Monitor:
             rec = self._pending_att[sc]
             if len(rec.get("_names", ())) != len(self._att_msgs):
                 continue
-            if len(self.contract.stream_signals("ins_diag")) and sc not in self._diag and len(self._pending_att) < 3:
+            if self._n_diag_signals and sc not in self._diag and len(self._pending_att) < 3:
                 # wait for the diagnostic record of the same sample (it follows within the cycle)
                 continue
             del self._pending_att[sc]

@@ -1,286 +1,553 @@
 """`imu-bench perf`: every speed the issues name, each against a baseline measured in the same run.
 
-The machines are shared and noisy: absolute figures drift, ratios hold. Each row is
-``{"case", "name", "value", "unit", "baseline", "baseline_value", "ratio", "target", "note"}``;
-``ratio`` is ours over the baseline's figure of merit (higher is better for rates, lower for
-times, said in ``note``).
+The machines are shared and noisy: absolute figures drift, ratios hold. Every row is a dict
+``{"case", "name", "value", "unit", "baseline", "baseline_value", "ratio", "better", "target",
+"met", "note"}``:
+
+- ``ratio`` is always ``value / baseline_value``; ``better`` says whether a higher or a lower
+  value (and so ratio) is the better one;
+- ``met`` is True or False where the issues set a target (``target`` says which), else None.
+
+The cases (issue 9):
+
+1. end to end, in one process: the paper's scenario (300 s) at 100 and 400 Hz, both layouts,
+   recording on; real-time factor of the runner's loop against the raw baseline: *the run's own
+   frames*, read back from its recording, encoded with cantools (``Message.encode``) and passed
+   through python-can's virtual bus (``send`` + ``recv``), nothing else;
+2. the codec: frames/s of encode-with-E2E and of decode-and-check against plain cantools
+   ``Message.encode`` and ``Message.decode`` of the same messages;
+3. the DUT shim: microseconds per IMU sample against the codec's check of the same frames
+   (``dut_shim.benchmark``);
+4. pacing on the real clock, 100 and 400 Hz over 10 s: period error of the emulator's paced
+   transmitter against python-can's ``send_periodic`` with a ``modifier_callback``, both sending
+   to the same do-nothing bus that stamps each ``send`` (so only the schedulers differ);
+5. memory: peak RSS of a 1-hour 400 Hz run with recording, at 10 and at 60 min of IMU time;
+6. over SocketCAN (``bench.socketcan``'s provider, native or user-mode Linux): the highest
+   zero-loss pacing speed.
+
+The emulator's own benchmark (issue 3: sample generation, lock-step transmitter) is appended.
+``quick`` runs a reduced set in under a minute (a smoke test: shorter runs, fewer repeats, one
+SocketCAN probe instead of the speed search).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
+from typing import Callable, Iterable
 
 import can
 import numpy as np
 
 import dbc
 
+HIGHER, LOWER = "higher", "lower"
+E2E_TARGET_RTF = 100.0
+E2E_TARGET_RATIO = 0.5
+MEMORY_LIMIT_MB = 300.0
+# "flat": peak RSS at 60 min within 10 % of the peak at 10 min (the timeline's 36,000 rows of an
+# hour take about 4 MB, about 2 % of the ~170 MB the interpreter and the imports hold)
+MEMORY_FLAT_RATIO = 1.10
 
-def _row(case, name, value, unit, baseline, baseline_value, ratio, target="", note=""):
-    return {"case": case, "name": name, "value": value, "unit": unit, "baseline": baseline,
-            "baseline_value": baseline_value, "ratio": ratio, "target": target, "note": note}
+
+def _row(case: str, name: str, value, unit: str, baseline: str, baseline_value, *, better: str = HIGHER,
+         target: str = "", met: bool | None = None, note: str = "") -> dict:
+    ratio = None
+    if value is not None and baseline_value not in (None, 0):
+        ratio = float(value) / float(baseline_value)
+    return {"case": case, "name": name, "value": None if value is None else float(value), "unit": unit,
+            "baseline": baseline, "baseline_value": None if baseline_value is None else float(baseline_value),
+            "ratio": ratio, "better": better, "target": target, "met": met, "note": note}
+
+
+def _best(fn: Callable[[], object], repeats: int) -> float:
+    """Best wall time of ``repeats`` calls: the run least disturbed by other load on the machine."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _channel(tag: str) -> str:
+    return f"imu-bench-perf-{os.getpid()}-{tag}-{time.monotonic_ns()}"
 
 
 def _imu_signals(k: int) -> dict:
+    """Plausible, varied imu_sample signal values for sample k (counters wrap as on the wire)."""
     return {"SampleCounter": k % 65536, "GyroCountX": (k * 123457) % 2**32, "GyroCountY": (k * 7) % 2**32,
             "GyroCountZ": (k * 99991) % 2**32, "AccelCountX": (k * 31) % 2**32, "AccelCountY": (k * 5) % 2**32,
             "AccelCountZ": (k * 980665) % 2**32}
 
 
-# ---------------------------------------------------------------- 2. the codec
-def codec_rows(n_samples: int) -> list[dict]:
-    rows = []
-    for layout in dbc.LAYOUTS:
-        c = dbc.load(layout)
-        names = c.streams["imu_sample"]
-        cms = [c.db.get_message_by_name(n) for n in names]
-        sigs = [_imu_signals(k) for k in range(n_samples)]
-        enc = c.encoder()
-        t0 = time.perf_counter()
-        frames = []
-        for s in sigs:
-            frames.extend(enc.encode_stream("imu_sample", s))
-        t_ours = time.perf_counter() - t0
-        full = []
-        for s in sigs:
-            for cm in cms:
-                full.append({**{k: s[k] for k in (x.name for x in cm.signals) if k in s}, "E2E_Counter": 0, "E2E_CRC": 0})
-        t0 = time.perf_counter()
-        for i, d in enumerate(full):
-            cms[i % len(cms)].encode(d, strict=True)
-        t_ct = time.perf_counter() - t0
-        nf = len(frames)
-        rows.append(_row("2 codec", f"encode with E2E ({layout})", nf / t_ours, "frames/s",
-                         "cantools Message.encode (no E2E)", nf / t_ct, t_ct / t_ours, "", "higher is better"))
-        chk = c.checker()
-        t0 = time.perf_counter()
-        for f in frames:
-            chk.check(f)
-        t_ours = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        for i, f in enumerate(frames):
-            cms[i % len(cms)].decode(f.data)
-        t_ct = time.perf_counter() - t0
-        rows.append(_row("2 codec", f"decode and check ({layout})", nf / t_ours, "frames/s",
-                         "cantools Message.decode (no check)", nf / t_ct, t_ct / t_ours, "", "higher is better"))
-    return rows
+# ================================================================== 1. end to end
+def raw_baseline_wall_s(contract: dbc.Contract, log_path: Path, batch: int = 4096) -> tuple[float, int]:
+    """Wall time of the raw baseline for the frames of a recording: cantools encode + virtual bus.
 
-
-# ---------------------------------------------------------------- 1. end to end
-def raw_baseline_samples_per_s(layout: str, n_samples: int) -> float:
-    """The same frames encoded with cantools and passed through python-can's virtual bus, nothing else."""
-    c = dbc.load(layout)
-    cms = [c.db.get_message_by_name(n) for n in c.streams["imu_sample"]]
-    ch = f"perf-raw-{os.getpid()}-{layout}"
+    The log is read back in batches (constant memory); each batch is decoded by cantools into
+    signal dicts *outside* the timing, then timed: ``Message.encode`` of the dict,
+    ``can.Message``, ``send`` on one virtual bus and ``recv`` on another on the same channel.
+    Returns (timed seconds, frames).
+    """
+    by_id = {(m.frame_id, bool(m.is_extended_frame)): m for m in contract.db.messages}
+    ch = _channel("raw")
     tx = can.Bus(interface="virtual", channel=ch)
     rx = can.Bus(interface="virtual", channel=ch)
-    try:
+    timed = 0.0
+    n = 0
+
+    def run(jobs) -> float:
+        send, recv, message = tx.send, rx.recv, can.Message
         t0 = time.perf_counter()
-        for k in range(n_samples):
-            s = _imu_signals(k)
-            for cm in cms:
-                d = {x.name: s.get(x.name, 0) for x in cm.signals}
-                tx.send(can.Message(arbitration_id=cm.frame_id, data=cm.encode(d), is_extended_id=False, is_fd=cm.is_fd))
-                rx.recv(0)
-        return n_samples / (time.perf_counter() - t0)
+        for cm, sig, fid, ext, fd, brs in jobs:
+            send(message(arbitration_id=fid, is_extended_id=ext, data=cm.encode(sig), is_fd=fd, bitrate_switch=brs))
+            recv(0)
+        return time.perf_counter() - t0
+
+    try:
+        jobs = []
+        for f in can.LogReader(str(log_path)):
+            cm = by_id.get((f.arbitration_id, bool(f.is_extended_id)))
+            if cm is None or f.is_error_frame or f.is_remote_frame:
+                continue
+            jobs.append((cm, cm.decode(f.data, decode_choices=False), cm.frame_id, bool(cm.is_extended_frame),
+                         bool(f.is_fd), bool(f.bitrate_switch)))
+            if len(jobs) >= batch:
+                timed += run(jobs)
+                n += len(jobs)
+                jobs = []
+        if jobs:
+            timed += run(jobs)
+            n += len(jobs)
     finally:
         tx.shutdown()
         rx.shutdown()
+    return timed, n
 
 
 def end_to_end_rows(quick: bool) -> list[dict]:
     from bench import runner
     from bench.scenario import load_scenario, override
 
+    combos = [(100, "classic")] if quick else [(100, "classic"), (400, "classic"), (100, "fd"), (400, "fd")]
+    duration = 20.0 if quick else None  # None: the paper's 300 s
     rows = []
-    combos = [(100, "classic")] if quick else [(100, "classic"), (100, "fd"), (400, "classic"), (400, "fd")]
-    fine_s = 20.0 if quick else 300.0
     for rate, layout in combos:
-        s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": layout, "alignment.fine_s": fine_s})
-        with tempfile.TemporaryDirectory() as d:
-            res = runner.run(s, runner.RunOptions(out_dir=Path(d), plot=False))
+        s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": layout})
+        contract = dbc.load(layout)
+        with tempfile.TemporaryDirectory(prefix="imu-bench-perf-") as d:
+            t0 = time.perf_counter()
+            res = runner.run(s, runner.RunOptions(out_dir=Path(d), plot=True, duration_s=duration))
+            whole_s = time.perf_counter() - t0
+            sim_s = res["run"]["wall_s"] * res["run"]["realtime_factor"]
+            base_s, n_frames = raw_baseline_wall_s(contract, Path(res["artifacts"]["log"]))
         rtf = res["run"]["realtime_factor"]
-        n = int(fine_s * rate)
-        base = raw_baseline_samples_per_s(layout, min(n, 30000 if not quick else 2000)) / rate
-        rows.append(_row("1 end to end", f"paper scenario {fine_s:.0f} s, {rate} Hz, {layout}, recording", rtf,
-                         "x real time", "cantools encode + virtual bus only", base, rtf / base,
-                         ">= 100 x, ratio >= 0.5" if (rate, layout) == (100, "classic") else "", "higher is better"))
+        base_rtf = sim_s / base_s
+        headline = (rate, layout) == (100, "classic")
+        met = None
+        if headline and not quick:
+            met = rtf >= E2E_TARGET_RTF and rtf / base_rtf >= E2E_TARGET_RATIO
+        fr = res["frames"]
+        rows.append(_row(
+            "1 end to end", f"paper scenario {sim_s:.0f} s, {rate} Hz, {layout}, recording", rtf, "x real time",
+            "the run's own frames: cantools encode + python-can virtual send + recv", base_rtf,
+            target=f">= {E2E_TARGET_RTF:.0f} x, ratio >= {E2E_TARGET_RATIO}" if headline else "", met=met,
+            note=(f"{n_frames} frames ({fr['imu_sent']} IMU, {fr['ins_received']} INS), verdict {res['verdict']}; "
+                  f"the whole run with oracle, timeline.csv, result.json and plot.png: {sim_s / whole_s:.1f} x")))
     return rows
 
 
-# ---------------------------------------------------------------- 3. the DUT shim
+# ================================================================== 2. the codec
+def codec_rows(quick: bool) -> list[dict]:
+    n_samples = 2000 if quick else 20000
+    repeats = 2 if quick else 3
+    rows = []
+    for layout in dbc.LAYOUTS:
+        c = dbc.load(layout)
+        names = c.streams["imu_sample"]
+        cms = [c.db.get_message_by_name(n) for n in names]
+        sigs = [_imu_signals(k) for k in range(n_samples)]
+        frames = []
+        enc0 = c.encoder()
+        for s in sigs:
+            frames.extend(enc0.encode_stream("imu_sample", s))
+        # cantools gets the same messages: the signals with the E2E fields as our frames carry them
+        jobs = [(cm, cm.decode(f.data, decode_choices=False)) for f, cm in zip(frames, cms * n_samples)]
+        nf = len(frames)
+
+        def ours_encode():
+            enc = c.encoder()
+            eb = enc.encode_bytes
+            for s in sigs:
+                for n in names:
+                    eb(n, s)
+
+        def cantools_encode():
+            for cm, d in jobs:
+                cm.encode(d)
+
+        def ours_check():
+            check = c.checker().check
+            for f in frames:
+                check(f)
+
+        def cantools_decode():
+            for f, cm in zip(frames, cms * n_samples):
+                cm.decode(f.data)
+
+        t_enc, t_ct_enc = _best(ours_encode, repeats), _best(cantools_encode, repeats)
+        t_chk, t_ct_dec = _best(ours_check, repeats), _best(cantools_decode, repeats)
+        what = f"{layout}, the {len(names)} imu_sample message{'s' if len(names) > 1 else ''}"
+        rows.append(_row("2 codec", f"encode with E2E counter and CRC, {what}", nf / t_enc, "frames/s",
+                         "cantools Message.encode, same messages (counter and CRC as plain signals)", nf / t_ct_enc,
+                         note=f"dbc Encoder.encode_bytes, {n_samples} samples, best of {repeats}"))
+        rows.append(_row("2 codec", f"decode and check (CRC, counter, length), {what}", nf / t_chk, "frames/s",
+                         "cantools Message.decode, same frames (no check)", nf / t_ct_dec,
+                         note=f"dbc Checker.check, {n_samples} samples, best of {repeats}"))
+    return rows
+
+
+# ================================================================== 3. the DUT shim
 def shim_rows(quick: bool) -> list[dict]:
     from dut_shim import benchmark
 
-    return [dict(_row("3 DUT shim", r["name"], r["value"], r["unit"], r.get("baseline", ""), r.get("baseline_value"),
-                      r.get("ratio"), r.get("target", ""), r.get("note", ""))) for r in benchmark.run_benchmark(quick)]
+    rows = []
+    for r in benchmark.run_benchmark(quick):
+        name = r["name"]
+        if not name.endswith(("us_per_sample", "us_per_sample_without_publishing")):
+            continue  # samples_per_s repeats us_per_sample
+        layout = name.split(".")[1]
+        publishing = not name.endswith("without_publishing")
+        headline = layout == "classic" and publishing
+        met = (r["value"] <= benchmark.TARGET_US) if headline and not quick else None
+        rows.append(_row("3 DUT shim", f"receive + check + align{' + publish' if publishing else ''}, {layout}",
+                         r["value"], "us/sample", "dbc codec's check of the same frames", r["baseline"],
+                         better=LOWER, target=f"<= {benchmark.TARGET_US:g} us" if headline else "", met=met,
+                         note="dut_shim.benchmark, stationary IMU at 100 Hz through WAIT, COARSE and FINE"))
+    return rows
 
 
-def emulator_rows(quick: bool) -> list[dict]:
-    from emulator import benchmark
+# ================================================================== 4. pacing
+class StampBus(can.BusABC):
+    """A bus that sends nowhere and stamps ``time.perf_counter()`` at each ``send`` of one ID.
 
-    return [dict(_row("0 emulator", r["name"], r["value"], r["unit"], r.get("baseline", ""), r.get("baseline_value"),
-                      r.get("ratio"), r.get("target", ""), r.get("note", ""))) for r in benchmark.run_benchmark(quick)]
+    Both schedulers under test send to it, so the stamps hold the schedulers' timing only (no
+    bus, no receiver thread competing for the interpreter).
+    """
+
+    def __init__(self, frame_id: int, **kwargs):
+        super().__init__(channel="perf-stamp", **kwargs)
+        self.channel_info = "imu-bench perf stamp bus"
+        self.frame_id = frame_id
+        self.stamps: list[float] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == self.frame_id:
+            self.stamps.append(time.perf_counter())
+
+    def _recv_internal(self, timeout):
+        if timeout:
+            time.sleep(timeout)
+        return None, False
 
 
-# ---------------------------------------------------------------- 4. pacing
-def _period_stats(stamps: list[float], period: float) -> tuple[float, float, float]:
-    d = np.abs(np.diff(np.asarray(stamps)) - period)
-    return float(np.percentile(d, 50)), float(np.percentile(d, 99)), float(d.max())
+def period_errors_s(stamps: Iterable[float], period_s: float) -> np.ndarray:
+    """|actual period - nominal period| of each interval between consecutive stamps."""
+    return np.abs(np.diff(np.asarray(list(stamps), dtype=float)) - period_s)
 
 
 def pacing_rows(quick: bool) -> list[dict]:
-    """Period error of our paced transmitter vs python-can send_periodic with a modifier callback."""
+    import emulator
     from bench import wiring
     from bench.scenario import load_scenario, override
-    import emulator
 
-    rows = []
     duration = 2.0 if quick else 10.0
+    c = dbc.load("fd")  # one frame per sample (IMU_SAMPLE): a period per sample
+    sample_id = c.spec("IMU_SAMPLE").frame_id
+    rows = []
     for rate in (100, 400):
         period = 1.0 / rate
         s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": "fd"})
         cfg = wiring.imu_config(s)
-        c = dbc.load("fd")
-        ch = f"perf-pace-{os.getpid()}-{rate}"
-        tx_bus = can.Bus(interface="virtual", channel=ch)
-        rx = can.Bus(interface="virtual", channel=ch, rx_queue_size=0)
-        stamps: list[float] = []
-        stop = threading.Event()
+        # ours: the emulator's transmitter on absolute deadlines
+        bus = StampBus(sample_id)
+        try:
+            tx = emulator.Transmitter(bus, c, cfg)
+            stats = tx.run_paced(emulator.ImuGenerator(cfg, np.random.default_rng(s.run.seed)), duration, speed=1.0)
+            ours = period_errors_s(bus.stamps, period)
+        finally:
+            bus.shutdown()
+        # python-can: its thread-based periodic task, a modifier callback re-encoding each frame
+        bus = StampBus(sample_id)
+        try:
+            enc = c.encoder()
+            k = [1]
 
-        def listen():
-            while not stop.is_set():
-                m = rx.recv(0.05)
-                if m is not None and m.arbitration_id == 0x100:
-                    stamps.append(m.timestamp)
-        th = threading.Thread(target=listen, daemon=True)
-        th.start()
-        tx = emulator.Transmitter(tx_bus, c, cfg)
-        gen = emulator.ImuGenerator(cfg, np.random.default_rng(1))
-        tx.run_paced(gen, duration, speed=1.0)
-        time.sleep(0.1)
-        ours = list(stamps)
-        stamps.clear()
-        # python-can's thread-based periodic task with a modifier callback (live counters)
-        enc = c.encoder()
-        k = [0]
+            def modifier(msg: can.Message) -> None:
+                k[0] += 1
+                msg.data = bytearray(enc.encode_bytes("IMU_SAMPLE", _imu_signals(k[0])))
 
-        def modifier(msg):
-            k[0] += 1
-            msg.data = bytearray(enc.encode_bytes("IMU_SAMPLE", _imu_signals(k[0])))
-        first = enc.encode("IMU_SAMPLE", _imu_signals(0))
-        task = tx_bus.send_periodic(first, period, modifier_callback=modifier)
-        time.sleep(duration)
-        task.stop()
-        time.sleep(0.1)
-        theirs = list(stamps)
-        stop.set()
-        th.join()
-        tx_bus.shutdown()
-        rx.shutdown()
-        o = _period_stats(ours, period)
-        t = _period_stats(theirs, period)
-        for name, i in (("p50", 0), ("p99", 1), ("max", 2)):
-            rows.append(_row("4 pacing", f"{rate} Hz period error {name}, {duration:.0f} s", o[i] * 1e6, "us",
-                             "python-can send_periodic + modifier_callback", t[i] * 1e6,
-                             (t[i] / o[i]) if o[i] > 0 else float("inf"),
-                             "p99 <= python-can's" if name == "p99" else "", "lower is better; ratio = theirs/ours"))
+            task = bus.send_periodic(enc.encode("IMU_SAMPLE", _imu_signals(1)), period, duration=duration,
+                                     modifier_callback=modifier)
+            time.sleep(duration + 0.2)
+            task.stop()
+            theirs = period_errors_s(bus.stamps, period)
+        finally:
+            bus.shutdown()
+        for q, label in ((50, "p50"), (99, "p99"), (100, "max")):
+            o, t = float(np.percentile(ours, q)) * 1e6, float(np.percentile(theirs, q)) * 1e6
+            rows.append(_row("4 pacing", f"{rate} Hz period error {label}, {duration:g} s", o, "us",
+                             "python-can send_periodic + modifier_callback, same rate and duration", t, better=LOWER,
+                             target="<= python-can's" if label == "p99" else "",
+                             met=(o <= t) if label == "p99" and not quick else None,
+                             note=f"{len(ours)} and {len(theirs)} periods; emulator lateness p99 "
+                                  f"{stats.lateness_p99_s * 1e6:.0f} us, {stats.tx_drops} drops" if label == "p50" else ""))
     return rows
 
 
-# ---------------------------------------------------------------- 5. memory
+# ================================================================== 5. memory
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far, MB (``getrusage``: KiB on Linux, bytes on macOS)."""
+    v = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return v / (1024.0 * 1024.0) if sys.platform == "darwin" else v / 1024.0
+
+
+def memory_child(rate_hz: int, minutes: float, marks_s: list[float]) -> dict:
+    """Run the paper's scenario for ``minutes`` at ``rate_hz`` with recording; peak RSS at each mark.
+
+    Runs in a child process of ``imu-bench perf`` (its own peak RSS). The marks are read in the DUT
+    shim's tick (the runner's ``shim_factory`` hook), on the IMU time base.
+    """
+    import dut_shim
+    from bench import runner
+    from bench.scenario import load_scenario, override
+
+    pending = sorted(marks_s)
+    at: dict[str, float] = {}
+
+    class ProbedShim(dut_shim.Shim):
+        def tick(self, now_s: float):
+            if pending and now_s >= pending[0]:
+                at[f"{pending.pop(0):g}"] = peak_rss_mb()
+            return super().tick(now_s)
+
+    s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate_hz, "alignment.fine_s": minutes * 60.0})
+    before = peak_rss_mb()
+    with tempfile.TemporaryDirectory(prefix="imu-bench-perf-mem-") as d:
+        res = runner.run(s, runner.RunOptions(out_dir=Path(d), plot=False,
+                                              shim_factory=lambda cfg, c, bus: ProbedShim(cfg, c, tx_bus=bus)))
+        log_mb = Path(res["artifacts"]["log"]).stat().st_size / 1e6
+    return {"imports_mb": before, "at": at, "end_mb": peak_rss_mb(), "frames": res["frames"]["recorded"],
+            "log_mb": log_mb, "rtf": res["run"]["realtime_factor"], "timeline_rows": res["frames"]["ins_received"]}
+
+
+def _span(t_s: float) -> str:
+    return f"{t_s / 60:g} min" if t_s >= 60 else f"{t_s:g} s"
+
+
 def memory_rows(quick: bool) -> list[dict]:
-    """Peak RSS of a long 400 Hz run with recording, sampled at 10 min and at the end, in a child process."""
-    minutes = (2, 6) if quick else (10, 60)
-    code = (
-        "import resource, sys, tempfile, json\n"
-        "from pathlib import Path\n"
-        "from bench import runner\n"
-        "from bench.scenario import load_scenario, override\n"
-        "out = {}\n"
-        "for m in %r:\n"
-        "    s = override(load_scenario('paper-fig6-8'), {'imu.rate_hz': 400, 'alignment.fine_s': m * 60.0})\n"
-        "    with tempfile.TemporaryDirectory() as d:\n"
-        "        runner.run(s, runner.RunOptions(out_dir=Path(d), plot=False))\n"
-        "    out[m] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
-        "print(json.dumps(out))\n"
-    ) % (minutes,)
-    rows = []
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=3600)
+    rate = 400
+    minutes, early_s = (1.0, 10.0) if quick else (60.0, 600.0)
+    marks = sorted({early_s, *[m * 60.0 for m in range(10, int(minutes) + 1, 10)], minutes * 60.0})
+    code = ("import json, sys\nfrom bench.perf import memory_child\n"
+            f"print(json.dumps(memory_child({rate}, {minutes!r}, {marks!r})))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=4 * 3600)
     if p.returncode != 0:
-        raise RuntimeError(f"memory run failed: {p.stderr.strip().splitlines()[-1] if p.stderr.strip() else p.returncode}")
-    rss = json.loads(p.stdout.strip().splitlines()[-1])
-    base = subprocess.run([sys.executable, "-c", "import resource, numpy, can, cantools, bench.runner, emulator, dut_shim;"
-                           "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024)"], capture_output=True, text=True)
-    base_mb = float(base.stdout.strip())
-    a, b = (str(m) for m in minutes)
-    rows.append(_row("5 memory", f"peak RSS after {a} min at 400 Hz, recording", rss[a], "MB", "interpreter + imports only", base_mb,
-                     rss[a] / base_mb, "< 300 MB", "lower is better"))
-    rows.append(_row("5 memory", f"peak RSS after {b} min at 400 Hz, recording", rss[b], "MB", f"the same after {a} min", rss[a],
-                     rss[b] / rss[a], "< 300 MB and flat (ratio ~1)", "flat: ratio near 1"))
+        last = p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"exit status {p.returncode}"
+        raise RuntimeError(f"memory run failed: {last}")
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    at = r["at"]
+    early, late = at[f"{early_s:g}"], at[f"{minutes * 60.0:g}"]
+    span = _span(early_s)
+    series = ", ".join(f"{_span(float(k))} {v:.1f}" for k, v in sorted(at.items(), key=lambda kv: float(kv[0])))
+    rows = [
+        _row("5 memory", f"peak RSS after {span} of a {minutes:g} min run at {rate} Hz, recording", early, "MB",
+             "the same process after its imports, before the run", r["imports_mb"], better=LOWER,
+             target=f"< {MEMORY_LIMIT_MB:.0f} MB", met=(early < MEMORY_LIMIT_MB) if not quick else None,
+             note=f"peak RSS by IMU time: {series} MB"),
+        _row("5 memory", f"peak RSS after {minutes:g} min at {rate} Hz, recording", late, "MB",
+             f"the same run after {span}", early, better=LOWER,
+             target=f"< {MEMORY_LIMIT_MB:.0f} MB and flat (ratio <= {MEMORY_FLAT_RATIO})",
+             met=(late < MEMORY_LIMIT_MB and late / early <= MEMORY_FLAT_RATIO) if not quick else None,
+             note=f"{r['frames']:,} frames recorded ({r['log_mb']:.0f} MB of log), {r['timeline_rows']:,} INS frames, "
+                  f"{r['rtf']:.1f} x real time"),
+    ]
     return rows
 
 
-# ---------------------------------------------------------------- 6. SocketCAN
+# ================================================================== 6. SocketCAN
 def socketcan_rows(quick: bool) -> list[dict]:
-    try:
-        from bench import socketcan
-    except ImportError:
-        return [_row("6 SocketCAN", "highest zero-loss pacing speed", None, "x real time", "", None, None, "", "provider not installed")]
+    from bench import socketcan
+
+    case, name = "6 SocketCAN", "highest zero-loss pacing speed, paper scenario"
     st = socketcan.detect()
     if st.kind == "none":
-        return [_row("6 SocketCAN", "highest zero-loss pacing speed", None, "x real time", "", None, None, "", f"no SocketCAN: {st.reason}")]
-    finder = getattr(socketcan, "zero_loss_speed_rows", None)
-    if finder is None:
-        return [_row("6 SocketCAN", "highest zero-loss pacing speed", None, "x real time", "", None, None, "", "not measured by this provider")]
-    return finder(quick)
+        return [_row(case, name, None, "x real time", "", None, note=f"no SocketCAN provider here: {st.reason}")]
+    if not quick:
+        return socketcan.zero_loss_speed_rows(False)
+    return socketcan_quick_rows()
 
 
-CASES = {
-    "codec": lambda q: codec_rows(2000 if q else 20000),
-    "emulator": emulator_rows,
+def socketcan_quick_rows(speed: float = 4.0, duration_s: float = 4.0) -> list[dict]:
+    """One probe instead of the speed search: the paper's scenario at ``speed`` for ``duration_s``
+    of IMU time, and the transport at the frame rate that speed needs (a smoke test)."""
+    import shutil
+
+    from bench import socketcan_perf as sp
+    from bench.socketcan import DEFAULT_CHANNELS, SocketCANSession
+
+    work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-socketcan-"))
+    try:
+        with SocketCANSession(DEFAULT_CHANNELS) as s:
+            where = s.kind + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
+            per_1x = sp.contract_frame_rate_hz("classic")
+            best = sp.zero_loss_speed(s, "paper-fig6-8", (speed,), duration_s=duration_s, work_dir=work)
+            probe = sp.measure_rate(s, rate_hz=speed * per_1x, duration_s=1.0, receivers=2)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return [_row("6 SocketCAN", f"zero-loss pacing at {speed:g} x, paper scenario (classic, {per_1x:.0f} frames/s "
+                 f"at 1x) over {where} (quick: one speed probed)", best if best is not None else 0.0, "x real time",
+                 f"python-can sender + 2 receivers at {speed * per_1x:.0f} frames/s: zero loss -> {speed:g}, else 0",
+                 speed if probe.sustained else 0.0,
+                 note=f"{duration_s:g} s of IMU time; transport probe: {probe.line()}")]
+
+
+# ================================================================== the emulator (issue 3)
+def emulator_rows(quick: bool) -> list[dict]:
+    from emulator import benchmark
+
+    rows = []
+    for r in benchmark.run_benchmark(quick):
+        met = None
+        if not quick and r.get("target"):
+            met = r.get("note") == "PASS"
+        rows.append(_row("emulator", r["name"], r["value"], r["unit"], r["baseline"], r["baseline_value"],
+                         target=r.get("target", ""), met=met))
+    return rows
+
+
+CASES: dict[str, Callable[[bool], list[dict]]] = {
     "end_to_end": end_to_end_rows,
+    "codec": codec_rows,
     "shim": shim_rows,
     "pacing": pacing_rows,
     "memory": memory_rows,
     "socketcan": socketcan_rows,
+    "emulator": emulator_rows,
 }
 
 
-def run_all(quick: bool, only=None, log=None) -> list[dict]:
+def run_all(quick: bool, only: Iterable[str] | None = None, log: Callable[[str], None] | None = None) -> list[dict]:
+    """Every case's rows, in order; a case that fails becomes one row saying why (the others still run)."""
     rows = []
     for name, fn in CASES.items():
         if only and name not in only:
             continue
         if log:
-            log(f"measuring {name} ...")
+            log(f"imu-bench perf: measuring {name} ...")
+        t0 = time.perf_counter()
         try:
             rows.extend(fn(quick))
-        except Exception as err:  # a failed case is reported as a row, the others still run
-            rows.append(_row(name, "failed", None, "", "", None, None, "", f"{type(err).__name__}: {err}"))
+        except Exception as err:  # noqa: BLE001 - reported in the table, never hidden
+            rows.append(_row(name, "failed", None, "", "", None, note=f"{type(err).__name__}: {err}"))
+        if log:
+            log(f"imu-bench perf: {name} took {time.perf_counter() - t0:.1f} s")
     return rows
 
 
+def machine() -> dict:
+    """What the figures were measured on."""
+    import platform
+    from importlib import metadata
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        cpu = platform.processor() or "unknown"
+    versions = {}
+    for pkg in ("python-can", "cantools", "numpy"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = "not installed"
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+            "versions": versions, "loadavg": load}
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if v == 0:
+            return "0"
+        a = abs(v)
+        if a >= 1000:
+            return f"{v:,.0f}"
+        if a >= 100:
+            return f"{v:.0f}"
+        if a >= 10:
+            return f"{v:.1f}"
+        return f"{v:.3g}"
+    return str(v)
+
+
+def _met(v) -> str:
+    return "" if v is None else ("yes" if v else "MISSED")
+
+
 def format_table(rows: list[dict]) -> str:
-    def f(v):
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
-        return str(v)
-    head = ("case", "measurement", "value", "unit", "baseline", "baseline value", "ratio", "target")
-    body = [(r["case"], r["name"], f(r["value"]), r["unit"], r["baseline"], f(r["baseline_value"]), f(r["ratio"]), r["target"])
-            for r in rows]
+    """A plain-text table, the baselines and notes listed under it."""
+    head = ("case", "measurement", "value", "unit", "baseline", "ratio", "better", "target", "met")
+    baselines: list[str] = []
+    body = []
+    for r in rows:
+        ref = ""
+        if r["baseline"]:
+            if r["baseline"] not in baselines:
+                baselines.append(r["baseline"])
+            ref = f" [b{baselines.index(r['baseline']) + 1}]"
+        body.append((r["case"], r["name"], _fmt(r["value"]), r["unit"], _fmt(r["baseline_value"]) + ref,
+                     _fmt(r["ratio"]), r["better"], r["target"], _met(r["met"])))
     widths = [max(len(str(x[i])) for x in [head, *body]) for i in range(len(head))]
-    lines = ["  ".join(str(x[i]).ljust(widths[i]) for i in range(len(head))) for x in [head, *body]]
+    lines = ["  ".join(str(x[i]).ljust(widths[i]) for i in range(len(head))).rstrip() for x in [head, *body]]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    notes = [f"  {r['case']} / {r['name']}: {r['note']}" for r in rows if r["note"] and r["value"] is None]
-    return "\n".join(lines + notes)
+    lines.append("")
+    lines.append("ratio = value / baseline value")
+    lines.extend(f"[b{i + 1}] {b}" for i, b in enumerate(baselines))
+    notes = [f"  {r['case']} / {r['name']}: {r['note']}" for r in rows if r["note"]]
+    if notes:
+        lines.append("notes:")
+        lines.extend(notes)
+    return "\n".join(lines)
+
+
+def format_markdown(rows: list[dict]) -> str:
+    """The same table in Markdown (for docs/performance.md)."""
+    baselines: list[str] = []
+    out = ["| case | measurement | value | unit | baseline | ratio | better | target | met |",
+           "|---|---|---:|---|---:|---:|---|---|---|"]
+    for r in rows:
+        ref = ""
+        if r["baseline"]:
+            if r["baseline"] not in baselines:
+                baselines.append(r["baseline"])
+            ref = f" [b{baselines.index(r['baseline']) + 1}]"
+        cells = (r["case"], r["name"], _fmt(r["value"]), r["unit"], _fmt(r["baseline_value"]) + ref, _fmt(r["ratio"]),
+                 r["better"], r["target"], _met(r["met"]))
+        out.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
+    out.append("")
+    out.extend(f"- [b{i + 1}] {b}" for i, b in enumerate(baselines))
+    return "\n".join(out) + "\n"

@@ -23,6 +23,55 @@ import can
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc")
 
 
+class CandumpWriter(can.CanutilsLogWriter):
+    """python-can's candump-format (``.log``) writer, byte for byte, with a faster line builder.
+
+    A bench run records every frame, so the writer is on the hot path: the channel name is
+    resolved once per channel and a data frame's line is one f-string. Error and remote frames
+    (rare) go through python-can's own ``on_message_received``. The output is what
+    ``can.CanutilsLogWriter`` writes for the same frames (tests/bench/test_perf.py compares
+    them) and reads back with ``can.LogReader``.
+    """
+
+    def __init__(self, file, channel: str = "vcan0", append: bool = False):
+        super().__init__(file, channel=channel, append=append)
+        self._channel_names: dict = {}
+
+    def _channel_name(self, channel) -> str:
+        try:
+            return self._channel_names[channel]
+        except KeyError:
+            pass
+        except TypeError:  # an unhashable channel: resolve it every time, as python-can does
+            return self._resolve_channel(channel)
+        name = self._channel_names[channel] = self._resolve_channel(channel)
+        return name
+
+    def _resolve_channel(self, channel) -> str:
+        channel = channel if channel is not None else self.channel
+        if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+            channel = f"can{channel}"
+        return f"{channel}"
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_remote_frame:
+            super().on_message_received(msg)
+            return
+        first = self.last_timestamp
+        ts = msg.timestamp
+        if first is None:
+            first = self.last_timestamp = ts or 0.0
+        if ts is None or ts < first:
+            ts = first
+        ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+        eol = " R\n" if msg.is_rx else " T\n"
+        if msg.is_fd:
+            flags = (1 if msg.bitrate_switch else 0) | (2 if msg.error_state_indicator else 0)
+            self.file.write(f"({ts:f}) {self._channel_name(msg.channel)} {ident}##{flags:X}{msg.data.hex().upper()}{eol}")
+        else:
+            self.file.write(f"({ts:f}) {self._channel_name(msg.channel)} {ident}#{msg.data.hex().upper()}{eol}")
+
+
 def package_versions() -> dict[str, str]:
     out = {}
     for name in ("imu-can-bench", "python-can", "cantools", "numpy", "matplotlib"):
@@ -44,14 +93,16 @@ class Recorder:
         if self.path.suffix.lower() not in LOG_SUFFIXES:
             raise InputError(f"--log-format: {self.path.suffix!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = can.Logger(str(self.path))
-        self._flush_every = flush_every
+        # candump format: python-can's writer with a faster line builder (same bytes); other formats: can.Logger
+        self._writer = CandumpWriter(self.path) if self.path.suffix.lower() == ".log" else can.Logger(str(self.path))
+        self._write_frame = self._writer.on_message_received
+        self._flush_every = max(1, int(flush_every))
         self._since_flush = 0
         self.frames = 0
         self.closed = False
 
     def on_frame(self, frame: can.Message) -> None:
-        self._writer.on_message_received(frame)
+        self._write_frame(frame)
         self.frames += 1
         self._since_flush += 1
         if self._since_flush >= self._flush_every:

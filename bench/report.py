@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -19,28 +20,50 @@ ANGLES = ("roll", "pitch", "heading")
 
 
 class Timeline:
-    """The rows of one run as columns (numpy arrays at the end)."""
+    """The rows of one run as columns (numpy arrays at the end).
+
+    Kept as one ``array('d')`` per numeric column (8 bytes a value) and a list of the state
+    names (shared strings), so an hour's 36,000 rows take about 4 MB, not the 16 MB of tuples
+    of Python floats.
+    """
+
+    NUMERIC = ("t_s", "k", "heading_averaged", "roll_rad", "pitch_rad", "heading_rad", "roll_err_rad",
+               "pitch_err_rad", "heading_err_rad", "heading_inst_err_rad", "ctrl_rate_e_radps", "ctrl_rate_n_radps")
+    NAMES = ("t_s", "k", "state", "heading_averaged", "roll_rad", "pitch_rad", "heading_rad", "roll_err_rad",
+             "pitch_err_rad", "heading_err_rad", "heading_inst_err_rad", "ctrl_rate_e_radps", "ctrl_rate_n_radps")
 
     def __init__(self):
-        self._rows = []
+        self._num = {n: array("d") for n in self.NUMERIC}
+        self._state: list[str] = []
 
     def add(self, row) -> None:
-        self._rows.append((row.t_s, row.k, row.state, int(row.heading_averaged), row.roll_rad, row.pitch_rad,
-                           row.heading_rad, row.roll_err_rad, row.pitch_err_rad, row.heading_err_rad,
-                           row.heading_inst_err_rad, row.w_E_c, row.w_N_c))
+        c = self._num
+        c["t_s"].append(row.t_s)
+        c["k"].append(row.k)
+        self._state.append(row.state)
+        c["heading_averaged"].append(int(row.heading_averaged))
+        c["roll_rad"].append(row.roll_rad)
+        c["pitch_rad"].append(row.pitch_rad)
+        c["heading_rad"].append(row.heading_rad)
+        c["roll_err_rad"].append(row.roll_err_rad)
+        c["pitch_err_rad"].append(row.pitch_err_rad)
+        c["heading_err_rad"].append(row.heading_err_rad)
+        c["heading_inst_err_rad"].append(row.heading_inst_err_rad)
+        c["ctrl_rate_e_radps"].append(row.w_E_c)
+        c["ctrl_rate_n_radps"].append(row.w_N_c)
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._state)
 
     def columns(self) -> dict:
-        names = ("t_s", "k", "state", "heading_averaged", "roll_rad", "pitch_rad", "heading_rad", "roll_err_rad",
-                 "pitch_err_rad", "heading_err_rad", "heading_inst_err_rad", "ctrl_rate_e_radps", "ctrl_rate_n_radps")
-        if not self._rows:
-            return {n: np.array([]) for n in names}
-        cols = list(zip(*self._rows))
+        if not self._state:
+            return {n: np.array([]) for n in self.NAMES}
         out = {}
-        for n, c in zip(names, cols):
-            out[n] = np.array(c, dtype=object if n == "state" else float)
+        for n in self.NAMES:
+            if n == "state":
+                out[n] = np.array(self._state, dtype=object)
+            else:
+                out[n] = np.array(self._num[n], dtype=float)
         return out
 
 

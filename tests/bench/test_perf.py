@@ -1,0 +1,251 @@
+"""`imu-bench perf --quick` runs and prints every row (no timing is asserted anywhere here), and
+the fast paths written for performance give exactly what their references give:
+
+- the codec's generated encoders, decoders and unrolled CRCs against the reference loop, the
+  bit-by-bit CRC definitions and cantools;
+- the recorder's candump writer against python-can's ``CanutilsLogWriter``, byte for byte;
+- the timeline's column store against the rows put in.
+"""
+
+import io
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import dbc
+from bench import perf
+from bench.recorder import CandumpWriter
+from bench.report import Timeline
+from bench.monitor import TimelineRow
+
+BIN = Path(sys.executable).parent
+IMU_BENCH = str(BIN / "imu-bench")
+CASE_PREFIXES = ("1 end to end", "2 codec", "3 DUT shim", "4 pacing", "5 memory", "6 SocketCAN")
+
+
+# ------------------------------------------------------------------------------- the command
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("perf")
+    p = subprocess.run([IMU_BENCH, "perf", "--quick", "--json", str(out / "perf.json"),
+                        "--markdown", str(out / "perf.md")], capture_output=True, text=True, timeout=600)
+    return out, p
+
+
+def test_quick_runs_and_prints_every_row(quick):
+    out, p = quick
+    assert p.returncode == 0, p.stdout + p.stderr
+    doc = json.loads((out / "perf.json").read_text())
+    rows = doc["rows"]
+    assert doc["quick"] is True and doc["machine"]["cores"] >= 1
+    assert not [r for r in rows if r["name"] == "failed"], [r["note"] for r in rows if r["name"] == "failed"]
+    for prefix in CASE_PREFIXES:  # every case of issue 9 has at least one row
+        assert any(r["case"] == prefix for r in rows), prefix
+    table = p.stdout
+    md = (out / "perf.md").read_text()
+    for r in rows:
+        assert r["name"] in table and r["name"] in md, r["name"]
+        if r["value"] is None:  # only a case that could not measure here, and it says why
+            assert r["note"], r
+        else:
+            assert math.isfinite(r["value"]), r
+        if r["baseline_value"] is not None and r["value"] is not None and r["baseline_value"] != 0:
+            assert r["ratio"] == pytest.approx(r["value"] / r["baseline_value"])  # the stated definition
+        assert r["better"] in (perf.HIGHER, perf.LOWER)
+        assert r["met"] is None  # quick mode judges no target: its runs are too short to mean anything
+    assert "ratio = value / baseline value" in table
+
+
+def test_bad_case_is_one_line_exit_2():
+    p = subprocess.run([IMU_BENCH, "perf", "--quick", "--only", "codec,warp"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "'warp'" in p.stderr and "Traceback" not in p.stderr
+
+
+# ------------------------------------------------------------------------------- codec fast paths
+def _crc8_bitwise(data: bytes) -> int:
+    """CRC-8 SAE J1850, init 0, no xorout, bit by bit (the P11 definition, not the codec's table)."""
+    c = 0
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c
+
+
+def _crc16_bitwise(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE bit by bit (the P05 definition)."""
+    c = 0xFFFF
+    for b in data:
+        c ^= b << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) & 0xFFFF if c & 0x8000 else (c << 1) & 0xFFFF
+    return c
+
+
+def _crc_by_definition(spec: dbc.MessageSpec, data: bytes) -> int:
+    e = spec.e2e
+    n = e.profile.crc_bits // 8
+    body = bytes(data[:e.crc_byte]) + bytes(data[e.crc_byte + n:])
+    did = bytes((e.data_id & 0xFF, e.data_id >> 8))
+    return _crc8_bitwise(did + body) if e.profile.name == "P11" else _crc16_bitwise(body + did)
+
+
+ALL_SPECS = [(layout, m) for layout in dbc.LAYOUTS for m in dbc.load(layout).messages]
+
+
+def _raw_values(draw, spec):
+    """Raw integers for every payload signal, anywhere in the signal's DBC range."""
+    out = {}
+    for s in spec.signals:
+        if s.name in spec.payload_signals:
+            lo = -(1 << (s.length - 1)) if s.signed else 0
+            hi = (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1
+            if s.minimum is not None:
+                lo = max(lo, math.ceil((s.minimum - s.offset) / s.scale - 1e-9))
+            if s.maximum is not None:
+                hi = min(hi, math.floor((s.maximum - s.offset) / s.scale + 1e-9))
+            out[s] = draw(st.integers(lo, hi))
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data(), which=st.integers(0, len(ALL_SPECS) - 1), counter=st.integers(0, 255))
+def test_generated_encoder_and_crc_give_the_reference_bytes(data, which, counter):
+    layout, spec = ALL_SPECS[which]
+    c = dbc.load(layout)
+    raw = _raw_values(data.draw, spec)
+    values = {s.name: (r if s.is_integer else r * s.scale + s.offset) for s, r in raw.items()}
+    counter %= spec.e2e.profile.counter_modulus
+    f = c.encoder().encode(spec.name, values, counter=counter)
+    got = bytes(f.data)
+    # the reference: cantools packs the same raw values, with the counter and the CRC by definition
+    cm = c.db.get_message_by_name(spec.name)
+    ref_sig = {s.name: r for s, r in raw.items()}
+    ref_sig[spec.e2e.counter_signal] = counter
+    ref_sig[spec.e2e.crc_signal] = 0
+    body = cm.encode(ref_sig, scaling=False, strict=True, padding=False)
+    crc = _crc_by_definition(spec, body)
+    ref_sig[spec.e2e.crc_signal] = crc
+    assert got == cm.encode(ref_sig, scaling=False, strict=True, padding=False)
+    # and back: the generated decoder gives the reference decode (same values, same types)
+    r = c.checker().check(f)
+    assert r.status == dbc.Status.INITIAL and r.counter == counter
+    from dbc.codec import decode_signals
+    comp = c.checker()._std.get(spec.frame_id) or c.checker()._ext[spec.frame_id]
+    ref = decode_signals(comp, int.from_bytes(got, "little"))
+    assert r.signals == ref and [type(v) for v in r.signals.values()] == [type(v) for v in ref.values()]
+
+
+@settings(max_examples=300, deadline=None)
+@given(which=st.integers(0, len(ALL_SPECS) - 1), payload=st.binary(min_size=64, max_size=64))
+def test_checker_crc_verdict_is_the_definition_on_any_payload(which, payload):
+    layout, spec = ALL_SPECS[which]
+    data = payload[:spec.length]
+    e = spec.e2e
+    n = e.profile.crc_bits // 8
+    carried = int.from_bytes(data[e.crc_byte:e.crc_byte + n], "little")
+    frame = can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.is_extended_id, data=data,
+                        is_fd=spec.is_fd)
+    r = dbc.load(layout).checker().check(frame)
+    good = carried == _crc_by_definition(spec, data)
+    assert (r.status != dbc.Status.BAD_CRC) == good
+    assert (r.signals is not None) == good
+
+
+BAD_VALUES = [2**32, -1, 1.5, math.nan, math.inf, -math.inf, "7", None, 1e300]
+
+
+@pytest.mark.parametrize("layout, spec", ALL_SPECS, ids=[f"{lay}-{m.name}" for lay, m in ALL_SPECS])
+def test_encoder_errors_are_the_reference_errors(layout, spec):
+    """Whatever the generated encoder refuses goes to the reference loop, which raises (or not)
+    exactly as before: compare with the reference loop called directly."""
+    c = dbc.load(layout)
+    comp = c.encoder()._compiled[spec.name]
+    base = {n: 0 for n in spec.payload_signals}
+    for s in spec.signals:
+        if s.name in base and s.minimum is not None and s.minimum > 0:
+            base[s.name] = s.minimum
+    for name in spec.payload_signals:
+        for bad in BAD_VALUES:
+            sig = {**base, name: bad}
+            try:
+                expect = ("ok", comp.encode_reference(sig))
+            except Exception as err:  # noqa: BLE001 - the reference's behaviour, whatever it is
+                expect = (type(err), str(err))
+            try:
+                got = ("ok", int.from_bytes(c.encoder().encode_bytes(spec.name, sig), "little")
+                       & ~((comp.counter_mask << comp.counter_shift) | (comp.crc_mask << comp.crc_shift)))
+            except Exception as err:  # noqa: BLE001
+                got = (type(err), str(err))
+            assert got == expect, (name, bad)
+        missing = {k: v for k, v in base.items() if k != name}
+        with pytest.raises(dbc.EncodeError, match=f"{name}: missing"):
+            c.encoder().encode_bytes(spec.name, missing)
+
+
+# ------------------------------------------------------------------------------- recorder fast path
+_frames = st.builds(
+    lambda ts, ident, ext, kind, chan, data, fd, rx, brs, esi: can.Message(
+        timestamp=ts, arbitration_id=ident if ext else ident & 0x7FF, is_extended_id=ext,
+        is_remote_frame=kind == "remote", is_error_frame=kind == "error", channel=chan,
+        data=data if fd else data[:8], is_fd=fd, is_rx=rx, bitrate_switch=brs, error_state_indicator=esi),
+    st.one_of(st.floats(0, 2e9, allow_nan=False), st.sampled_from([0.0, 1.5, 1e-7])),
+    st.integers(0, 2**29 - 1), st.booleans(), st.sampled_from(["data"] * 8 + ["remote", "error"]),
+    st.sampled_from([None, 0, 1, "2", "vcan0", "virtual-ch", "can1", "bench 7"]),
+    st.binary(max_size=64), st.booleans(), st.booleans(), st.booleans(), st.booleans())
+
+
+@settings(max_examples=200, deadline=None)
+@given(frames=st.lists(_frames, min_size=1, max_size=40))
+def test_candump_writer_writes_what_python_can_writes(frames):
+    ours, theirs = io.StringIO(), io.StringIO()
+    w_ours, w_theirs = CandumpWriter(ours), can.CanutilsLogWriter(theirs)
+    for f in frames:
+        w_ours.on_message_received(f)
+        w_theirs.on_message_received(f)
+    assert ours.getvalue() == theirs.getvalue()
+
+
+def test_candump_writer_log_rereads_with_python_can(tmp_path):
+    enc = dbc.load("fd").encoder()
+    sent = [enc.encode("IMU_SAMPLE", perf._imu_signals(k), timestamp=k * 0.0025, channel="vcan0") for k in range(50)]
+    path = tmp_path / "x.log"
+    w = CandumpWriter(path)
+    for f in sent:
+        w.on_message_received(f)
+    w.stop()
+    back = list(can.LogReader(str(path)))
+    assert [(b.arbitration_id, bytes(b.data), b.is_fd, b.bitrate_switch) for b in back] == \
+        [(f.arbitration_id, bytes(f.data), f.is_fd, f.bitrate_switch) for f in sent]
+    # timestamps are written with 6 decimals (%f): equal to the microsecond
+    assert all(abs(b.timestamp - f.timestamp) <= 0.5e-6 for b, f in zip(back, sent))
+
+
+# ------------------------------------------------------------------------------- timeline columns
+def test_timeline_columns_hold_the_rows():
+    tl = Timeline()
+    rows = [TimelineRow(k=k, t_s=k / 100, state=("fine", "aligned")[k % 2], heading_averaged=bool(k % 3),
+                        roll_rad=1e-5 * k, pitch_rad=-2e-6 * k, heading_rad=6.28 - 1e-4 * k,
+                        heading_inst_rad=1e-3 * k, truth_roll_rad=1e-6, truth_pitch_rad=0.0, truth_heading_rad=0.5,
+                        w_E_c=math.nan if k == 3 else 1e-7 * k, w_N_c=5e-5)
+            for k in range(1, 40)]
+    for r in rows:
+        tl.add(r)
+    cols = tl.columns()
+    assert len(tl) == len(rows)
+    assert list(cols["state"]) == [r.state for r in rows]
+    for name, attr in (("t_s", "t_s"), ("k", "k"), ("roll_err_rad", "roll_err_rad"),
+                       ("heading_err_rad", "heading_err_rad"), ("heading_inst_err_rad", "heading_inst_err_rad"),
+                       ("ctrl_rate_e_radps", "w_E_c"), ("heading_averaged", "heading_averaged")):
+        want = [float(getattr(r, attr)) for r in rows]
+        got = cols[name].tolist()
+        assert all((math.isnan(a) and math.isnan(b)) or a == b for a, b in zip(got, want)), name
+    assert Timeline().columns()["t_s"].shape == (0,)
