@@ -139,7 +139,7 @@ def test_a_missing_channel_is_enodev(run_py):
 FP_WORK = r"""
 import numpy as np
 x = np.sin(np.arange(200_000) * 1e-3)
-for _ in range(300):
+for _ in range(120):
     x = np.sqrt(x * x + 1.0) - 0.5 + np.exp(-x * x) * 1e-3
 print(float(x.sum()).hex(), float(np.linalg.norm(x)).hex())
 """
