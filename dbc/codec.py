@@ -187,6 +187,25 @@ def _gen_encoder(fields):
     return _compile("\n".join(lines) + "\n", "enc", {"INF": math.inf})
 
 
+class FrameData(bytearray):
+    """The payload of the frames the encoder makes: a ``bytearray`` that deep-copies cheaply.
+
+    python-can's virtual bus deep-copies every frame for every receiver, and ``copy.deepcopy``
+    of a plain ``bytearray`` goes the slow generic way (``__reduce_ex__`` and reconstruction,
+    about 2 us). This subclass copies itself directly (about 0.2 us): the copy is a new,
+    independent buffer with the same bytes, exactly what a deep copy must be. It pickles as a
+    plain ``bytearray``, so nothing that unpickles a frame needs this package.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo) -> "FrameData":
+        return FrameData(self)
+
+    def __reduce_ex__(self, protocol):
+        return (bytearray, (bytes(self),))
+
+
 class _Compiled:
     """Per-message tables and generated functions for the fast path."""
 
@@ -283,7 +302,7 @@ class Encoder:
     def peek_counter(self, name: str) -> int:
         return self._counters[name]
 
-    def _data(self, c: "_Compiled", signals: Mapping[str, float], counter: int | None, advance: bool) -> bytearray:
+    def _data(self, c: "_Compiled", signals: Mapping[str, float], counter: int | None, advance: bool) -> FrameData:
         raw = c.encode_raw(signals)
         if raw is None:
             raw = c.encode_reference(signals)  # raises the precise EncodeError
@@ -295,7 +314,7 @@ class Encoder:
         if advance:
             self._counters[name] = (counter + 1) % c.modulus
         raw |= (counter & c.counter_mask) << c.counter_shift
-        data = bytearray(raw.to_bytes(c.length, "little"))  # CRC bytes still zero: the CRC skips them
+        data = FrameData(raw.to_bytes(c.length, "little"))  # CRC bytes still zero: the CRC skips them
         crc = c.crc(data)
         cb = c.crc_byte
         data[cb] = crc & 0xFF
