@@ -258,6 +258,7 @@ class InsFinal:
 
 
 ALIGN_STATE_NAMES = {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}
+CONVERGED = ("fine", "aligned")  # the fine loop has taken over: the attitude is the loop's estimate
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -357,38 +358,55 @@ def decode_ins_records(log_path: str | os.PathLike) -> dict[int, InsRecord]:
     return out
 
 
-def check_ins(run: ScenarioRun | str | os.PathLike, *, truth: Mapping[str, float] | None = None,
-              roll_rad: float | None = None, pitch_rad: float | None = None, heading_rad: float | None = None,
-              state: str | None = "aligned") -> InsFinal:
-    """Assert the final INS frames of a run: alignment state and attitude error within tolerance.
+def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = None,
+              truth: Mapping[str, float] | None = None, roll_rad: float | None = None,
+              pitch_rad: float | None = None, heading_rad: float | None = None,
+              state: str | Sequence[str] | None = CONVERGED) -> InsFinal:
+    """Assert the final INS frames of a run: the alignment state, and the attitude per axis.
 
-    ``run`` is a :class:`ScenarioRun` (its log, ``result.json`` truth and tolerances are used) or
-    a log path (then ``truth`` and all three tolerances must be given). A tolerance left None
-    comes from ``result.json``'s oracle ``tolerance``; the heading error is wrapped to (-pi, pi].
+    ``run`` is a :class:`ScenarioRun` or the path of any recorded log (``result`` then supplies
+    ``result.json``'s content, if wanted). Per axis (the heading error wrapped to (-pi, pi]):
+
+    - with a tolerance given (``roll_rad=5e-5``): your accuracy spec, ``|estimate - truth| <= tol``;
+    - without: the oracle's check, ``|(estimate - truth) - predicted| <= tolerance`` with the
+      ``predicted`` error and ``tolerance`` of ``result.json`` (the warm-up bias leaves a predicted,
+      non-zero steady-state error: the paper's case ends at about -21 urad roll, +27 urad pitch).
+
+    ``truth`` defaults to ``result.json``'s. ``state`` is the final AlignState expected (a name,
+    or several): by default FINE or ALIGNED (a run cut short with ``--duration`` ends in FINE);
+    ``state="aligned"`` for a run to the end of its fine alignment, None to not check it.
     """
-    result = run.result if isinstance(run, ScenarioRun) else None
-    log = run.artifact("log") if isinstance(run, ScenarioRun) else Path(run)
+    if isinstance(run, ScenarioRun):
+        result = run.result if result is None else result
+        log = run.artifact("log")
+    else:
+        log = Path(run)
+    result = result or {}
     final = decode_ins_log(log)
-    if state is not None and final.align_state_name != state:
+    allowed = (state,) if isinstance(state, str) else (tuple(state) if state is not None else None)
+    if allowed is not None and final.align_state_name not in allowed:
         raise AssertionError(f"{log}: final AlignState {final.align_state_name!r} ({final.align_state}), "
-                             f"expected {state!r}")
-    truth = dict(truth) if truth is not None else (result or {}).get("truth")
+                             f"expected {' or '.join(repr(a) for a in allowed)}")
+    truth = dict(truth) if truth is not None else result.get("truth")
     if truth is None:
-        raise AssertionError(f"{log}: no truth to compare with (pass truth= or a run with result.json)")
+        raise AssertionError(f"{log}: no truth to compare with (pass truth= or result=, or a run with result.json)")
     given = {"roll_rad": roll_rad, "pitch_rad": pitch_rad, "heading_rad": heading_rad}
-    oracle_tol = (result or {}).get("tolerance") or {}
     failures = []
     for axis, tol in given.items():
-        if tol is None:
-            tol = oracle_tol.get(axis)
-        if tol is None:
-            raise AssertionError(f"no tolerance for {axis}: pass {axis}= or judge a run whose result.json "
-                                 "has the oracle's tolerance")
         err = getattr(final, axis) - float(truth[axis])
+        if tol is not None:
+            off, what = err, "error"
+        else:
+            predicted = (result.get("predicted") or {}).get(axis)
+            tol = (result.get("tolerance") or {}).get(axis)
+            if predicted is None or tol is None:
+                raise AssertionError(f"no tolerance for {axis}: pass {axis}=, or judge a run whose result.json has "
+                                     "the oracle's predicted error and tolerance")
+            off, what = err - predicted, f"error {err:+.3e} minus the predicted {predicted:+.3e}"
         if axis == "heading_rad":
-            err = wrap_pi(err)
-        if not abs(err) <= tol:
-            failures.append(f"{axis} error {err:+.3e} exceeds {tol:.3e}")
+            off = wrap_pi(off)
+        if not abs(off) <= tol:
+            failures.append(f"{axis} {what} = {off:+.3e} exceeds {tol:.3e}")
     if failures:
         raise AssertionError(f"{log}: final INS attitude (SampleCounter {final.sample_counter}): "
                              + "; ".join(failures))
@@ -397,5 +415,6 @@ def check_ins(run: ScenarioRun | str | os.PathLike, *, truth: Mapping[str, float
 
 @pytest.fixture
 def assert_ins() -> Callable[..., InsFinal]:
-    """``assert_ins(run, roll_rad=None, pitch_rad=None, heading_rad=None, state="aligned", truth=None)``."""
+    """``assert_ins(run_or_log, result=None, truth=None, roll_rad=None, pitch_rad=None, heading_rad=None,
+    state=("fine", "aligned"))``: see :func:`check_ins`."""
     return check_ins

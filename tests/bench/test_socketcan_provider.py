@@ -615,10 +615,14 @@ def test_check_ins_passes_within_and_fails_beyond_tolerance(tmp_path):
     log = _ins_log(tmp_path / "r.log", "classic", [(5, 1e-5, -1e-5, 2e-3)])
     truth = {"roll_rad": 0.0, "pitch_rad": 0.0, "heading_rad": 0.0}
     plugin.check_ins(log, truth=truth, roll_rad=2e-5, pitch_rad=2e-5, heading_rad=3e-3)
-    with pytest.raises(AssertionError, match=r"heading_rad error \+2\.000e-03 exceeds 1\.000e-03"):
+    with pytest.raises(AssertionError, match=r"heading_rad error = \+2\.000e-03 exceeds 1\.000e-03"):
         plugin.check_ins(log, truth=truth, roll_rad=2e-5, pitch_rad=2e-5, heading_rad=1e-3)
-    with pytest.raises(AssertionError, match="final AlignState 'aligned'"):
+    with pytest.raises(AssertionError, match="final AlignState 'aligned' \\(3\\), expected 'fine'"):
         plugin.check_ins(log, truth=truth, roll_rad=1, pitch_rad=1, heading_rad=1, state="fine")
+    plugin.check_ins(log, truth=truth, roll_rad=1, pitch_rad=1, heading_rad=1, state=None)
+    fault = _ins_log(tmp_path / "f.log", "classic", [(5, 0.0, 0.0, 0.0)], state=4)
+    with pytest.raises(AssertionError, match="expected 'fine' or 'aligned'"):  # the default: converged
+        plugin.check_ins(fault, truth=truth, roll_rad=1, pitch_rad=1, heading_rad=1)
     with pytest.raises(AssertionError, match="no tolerance for roll_rad"):
         plugin.check_ins(log, truth=truth)
 
@@ -628,22 +632,29 @@ def test_check_ins_wraps_heading_across_north(tmp_path):
     log = _ins_log(tmp_path / "r.log", "fd", [(9, 0.0, 0.0, 2 * math.pi - 1e-3)])
     truth = {"roll_rad": 0.0, "pitch_rad": 0.0, "heading_rad": 1e-3}
     plugin.check_ins(log, truth=truth, roll_rad=1e-7, pitch_rad=1e-7, heading_rad=2.1e-3)
-    with pytest.raises(AssertionError, match=r"heading_rad error -2\.000e-03"):
+    with pytest.raises(AssertionError, match=r"heading_rad error = -2\.000e-03"):
         plugin.check_ins(log, truth=truth, roll_rad=1e-7, pitch_rad=1e-7, heading_rad=1.9e-3)
 
 
-def test_check_ins_uses_the_oracle_tolerance_of_a_run(tmp_path):
+def test_check_ins_without_tolerances_is_the_oracles_check_around_the_prediction(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
-    _ins_log(out / "frames.log", "classic", [(3, 1e-6, 0.0, 0.0)])
+    # the estimate carries the predicted steady-state error (-21 urad roll) plus 0.3 urad
+    _ins_log(out / "frames.log", "classic", [(3, -20.7e-6, 27e-6, 0.0)])
     result = {"truth": {"roll_rad": 0.0, "pitch_rad": 0.0, "heading_rad": 0.0},
-              "tolerance": {"roll_rad": 5e-7, "pitch_rad": 1e-6, "heading_rad": 1e-3},
+              "predicted": {"roll_rad": -21e-6, "pitch_rad": 27e-6, "heading_rad": 0.0},
+              "tolerance": {"roll_rad": 5e-7, "pitch_rad": 5e-7, "heading_rad": 1e-3},
               "artifacts": {"log": "frames.log"}}
     run = plugin.ScenarioRun(argv=[], returncode=0, stdout="", stderr="", out_dir=out, json_path=out / "r.json",
                              result=result)
-    with pytest.raises(AssertionError, match="roll_rad error"):
-        plugin.check_ins(run)
-    assert plugin.check_ins(run, roll_rad=2e-6).sample_counter == 3
+    assert plugin.check_ins(run).sample_counter == 3  # 0.3 urad from the prediction: inside 0.5 urad
+    plugin.check_ins(out / "frames.log", result=result)  # the same from a log path and the result
+    with pytest.raises(AssertionError, match="roll_rad error = -2.070e-05 exceeds 1.000e-05"):
+        plugin.check_ins(run, roll_rad=1e-5)  # an accuracy spec: against the truth, not the prediction
+    tight = dict(result, tolerance={"roll_rad": 2e-7, "pitch_rad": 5e-7, "heading_rad": 1e-3})
+    with pytest.raises(AssertionError, match=r"roll_rad error -2\.070e-05 minus the predicted -2\.100e-05 = "
+                                             r"\+3\.000e-07 exceeds 2\.000e-07"):
+        plugin.check_ins(out / "frames.log", result=tight)
 
 
 def test_marked_test_skips_or_fails_with_the_reason(tmp_path):
@@ -715,3 +726,21 @@ def test_kill_reaches_children_in_sessions_of_their_own(where, tmp_path, request
     finally:
         if where == "host":
             session.close()
+
+
+def test_the_operator_example_in_the_docs_uses_only_real_fixtures():
+    # docs/hil-tests.md's example is meant to be copied: it must compile and ask only for fixtures
+    # that the plugin (or pytest itself) provides. (Running it is what the SocketCAN tier does.)
+    import ast
+    import re
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "hil-tests.md").read_text()
+    code = re.search(r"```python\n(# tests/test_ins_alignment.py.*?)```", text, re.S).group(1)
+    tree = ast.parse(code)
+    provided = {"socketcan_session", "socketcan_channel", "run_scenario", "assert_ins", "tmp_path"}
+    tests = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("test_")]
+    assert len(tests) == 3
+    for fn in tests:
+        assert {a.arg for a in fn.args.args} <= provided, fn.name
+    for name in provided - {"tmp_path"}:
+        assert callable(getattr(plugin, name)), name
