@@ -6,7 +6,11 @@ from __future__ import annotations
 
 import errno
 import json
+import os
+import subprocess
 import sys
+import time
+from pathlib import Path
 
 import can
 import pytest
@@ -172,3 +176,47 @@ def test_zero_loss_at_the_nominal_frame_rate(socketcan_session):
     p = perf.measure_rate(socketcan_session, rate_hz=1500, duration_s=2.0, receivers=3)
     assert p.sent == 3000
     assert p.received == (3000, 3000, 3000) and p.lost == (0, 0, 0), p.line()
+
+
+IMU_BENCH = str(Path(sys.executable).with_name("imu-bench"))
+
+
+def _vcan(*args, timeout=120, **kw):
+    return subprocess.run([IMU_BENCH, "vcan", *args], capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def test_cli_exec_runs_a_command_where_the_channels_are(socketcan_session, tmp_path):
+    # a one-off provider of its own (natively: the same host channels)
+    r = _vcan("exec", "--state-dir", str(tmp_path / "none"), "--",
+              "sh", "-c", "ip -br link show dev vcan0 >/dev/null && echo out && echo err >&2 && exit 3")
+    assert (r.returncode, r.stdout, r.stderr) == (3, "out\n", "err\n")
+
+
+def test_cli_up_exec_down_share_one_set_of_channels(socketcan_session, tmp_path):
+    if socketcan_session.kind == "native" and os.geteuid() != 0:
+        pytest.skip("native 'vcan up' needs root")
+    state = str(tmp_path / "state")
+    chans = ["-c", "vcan5", "-c", "vcan6"]  # not the session's channels: 'down' deletes native ones
+    up = _vcan("up", "--state-dir", state, *chans)
+    assert up.returncode == 0, up.stderr
+    try:
+        # two separate exec calls see each other's frames: candump in one, cangen in another
+        dump = subprocess.Popen([IMU_BENCH, "vcan", "exec", "--state-dir", state, "--", "candump", "-L", "-n", "5",
+                                 "vcan6,333:7FF"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while True:  # wait until candump's socket is registered, then send
+            n = _vcan("exec", "--state-dir", state, "--", "sh", "-c", "cat /proc/net/can/rcvlist_fil")
+            if any(line.split()[:2] == ["vcan6", "333"] for line in n.stdout.splitlines()):
+                break
+            assert time.monotonic() < deadline and dump.poll() is None, dump.stderr.read() if dump.poll() else "?"
+            time.sleep(0.1)
+        gen = _vcan("exec", "--state-dir", state, "--", "cangen", "vcan6", "-n", "5", "-g", "2", "-I", "333",
+                    "-L", "8", "-D", "i")
+        assert gen.returncode == 0, gen.stderr
+        out, err = dump.communicate(timeout=60)
+        assert dump.returncode == 0, err
+        frames = perf.parse_candump_log(out)
+        assert [(f[1], f[2], f[3][0]) for f in frames] == [("vcan6", 0x333, k) for k in range(5)]
+    finally:
+        down = _vcan("down", "--state-dir", state, *chans)
+    assert down.returncode == 0, down.stderr
