@@ -82,9 +82,7 @@ def _status(args):
     if args.provider == "native" and st.kind != "native":
         raise SocketCANUnavailable(f"--provider native: {st.reason}")
     if args.provider == "uml" and st.kind == "native":
-        kernel, why = socketcan.find_uml(socketcan.HostEnv.current())
-        kind = "uml" if kernel is not None else "none"
-        st = socketcan.ProviderStatus(kind, f"--provider uml: {why}", uml=kernel)
+        st = socketcan.uml_status(socketcan.HostEnv.current(), "--provider uml")
     return st
 
 

@@ -308,20 +308,25 @@ def detect(channels: Sequence[str] = DEFAULT_CHANNELS, *, host: HostEnv | None =
         return ProviderStatus("native", why_native)
     if not host.is_linux:
         return ProviderStatus("none", why_native)
+    return uml_status(host, why_native)
+
+
+def uml_status(host: HostEnv, context: str) -> ProviderStatus:
+    """Whether the user-mode Linux path can be had (``context``: why it is being considered)."""
     kernel, why_uml = find_uml(host)
-    tools_missing = [t for t in ("insmod", "ip") if host.which(t) is None]
-    if kernel is not None and not tools_missing:
-        extra = "" if host.which("candump") else "; can-utils is not installed (candump, cangen, canplayer)"
-        return ProviderStatus("uml", f"{why_native}; using {why_uml} with vcan.ko{extra}", uml=kernel)
-    missing_pkgs = tuple(p for p, need in (("user-mode-linux", kernel is None), ("kmod", "insmod" in tools_missing),
-                                            ("iproute2", "ip" in tools_missing),
-                                            ("can-utils", host.which("candump") is None)) if need)
-    what = why_uml if kernel is None else f"missing {', '.join(tools_missing)}"
+    missing = tuple(p for p, need in (("user-mode-linux", kernel is None), ("kmod", host.which("insmod") is None),
+                                      ("iproute2", host.which("ip") is None),
+                                      ("can-utils", host.which("candump") is None)) if need)
+    if not missing:
+        return ProviderStatus("uml", f"{context}; using {why_uml} with vcan.ko", uml=kernel)
     if host.is_root and host.is_debian:
-        return ProviderStatus("uml", f"{why_native}; {what}: will apt-get install {' '.join(missing_pkgs)}",
-                              uml=kernel, install=missing_pkgs)
-    return ProviderStatus("none", f"{why_native}; {what} (as root on Debian: apt-get install -y "
-                                  f"{' '.join(missing_pkgs)})")
+        return ProviderStatus("uml", f"{context}; {why_uml if kernel is None else 'missing ' + ', '.join(missing)}: "
+                                     f"will apt-get install {' '.join(missing)}", uml=kernel, install=missing)
+    if missing == ("can-utils",):  # the guest works; the tier's candump/cangen/canplayer peers do not
+        return ProviderStatus("uml", f"{context}; using {why_uml} with vcan.ko; can-utils is not installed "
+                                     "(candump, cangen, canplayer)", uml=kernel)
+    what = why_uml if kernel is None else f"missing {', '.join(missing)}"
+    return ProviderStatus("none", f"{context}; {what} (as root on Debian: apt-get install -y {' '.join(missing)})")
 
 
 def apt_install(packages: Sequence[str], host: HostEnv, *, timeout_s: float = 900.0) -> None:
@@ -940,6 +945,10 @@ class SocketCANSession(HostSession):
             self.kind, self.reason = "native", status.reason
             return self
         # user-mode Linux
+        if status.kind != "uml":  # forced on a machine that has native vcan
+            status = uml_status(self.host, "user-mode Linux requested")
+            if status.kind == "none":
+                raise SocketCANUnavailable(status.reason)
         kernel = status.uml
         if status.install or kernel is None:
             if not status.install:

@@ -240,6 +240,20 @@ def test_detect_uml_works_without_root(tmp_path):
     assert st.kind == "uml" and "needs root" in st.reason  # UML is an ordinary process: no root needed
 
 
+def test_detect_as_root_installs_missing_can_utils_too(tmp_path):
+    st = sc.detect(host=_uml_host(tmp_path, is_root=True, tools=("insmod", "ip")))
+    assert st.kind == "uml" and st.install == ("can-utils",)
+    (tmp_path / "user").mkdir()
+    st = sc.detect(host=_uml_host(tmp_path / "user", is_root=False, tools=("insmod", "ip")))
+    assert st.kind == "uml" and st.install == () and "can-utils is not installed" in st.reason
+
+
+def test_uml_status_where_native_vcan_exists(tmp_path):
+    host = _uml_host(tmp_path)
+    st = sc.uml_status(host, "user-mode Linux requested")  # e.g. --provider uml on a CI runner with vcan
+    assert st.kind == "uml" and st.uml.version == "6.1.99" and st.reason.startswith("user-mode Linux requested; ")
+
+
 def test_detect_reports_missing_vcan_module(tmp_path):
     st = sc.detect(host=_uml_host(tmp_path, modules=sc.CAN_MODULES[:-1]))
     assert st.kind == "none" and "lacks CAN modules: vcan" in st.reason
