@@ -305,7 +305,7 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
     (both layouts) against the transport's own zero-loss frame rate, and cangen periods against the
     emulator's paced transmitter on the same channel, all measured in one provider session."""
     # quick: a smoke test of the whole path in well under a minute (two speeds, short runs)
-    duration_s = 8.0 if quick else 60.0
+    duration_s = 8.0 if quick else 30.0
     speeds = (2.0, 8.0) if quick else (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     rates = (1000, 3000) if quick else (1000, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 6000, 8000)
     rows = []
