@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -49,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     from bench.errors import BenchError
     import dbc
 
+    # python-can logs a warning before raising on a bus it cannot open; the raised error is our one line
+    logging.getLogger("can").addHandler(logging.NullHandler())
+    logging.getLogger("can").propagate = False
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -311,8 +311,11 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                    "--duration", repr(t_end), "--summary", str(out / "emulator-summary.json")]
             procs["emulator"] = _spawn(cmd, out / "emulator.out")
             em = procs["emulator"]
+            t_wall_start = time.monotonic()
             last_seen = 0
             deadline_after_end = None
+            # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
+            hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
             while not stop.stopped:
                 m = bus.recv(timeout=0.05)
                 if m is not None:
@@ -326,12 +329,17 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                         # the DUT's output for the IMU's last sample is in: the run is over. What a
                         # DUT says after its input stops (a timeout FAULT) is not part of the run.
                         break
-                    continue
+                now = time.monotonic()
+                if now > hard_deadline:
+                    raise BusError(f"run across processes did not finish within {hard_deadline - t_wall_start:.0f} s "
+                                   f"(IMU samples seen {monitor.counts.imu_samples_seen} of {n_total})")
                 if em.poll() is not None:
-                    # the IMU is done; give the DUT one INS cycle (in bus time) to publish its last output
+                    # the IMU is done; give the DUT one INS cycle (in bus time) to publish its last
+                    # output, checked on every frame: a DUT that keeps publishing its state must not
+                    # keep the run open
                     if deadline_after_end is None:
-                        deadline_after_end = time.monotonic() + max(0.5, 0.3 / max(opts.speed, 1e-6))
-                    elif time.monotonic() > deadline_after_end:
+                        deadline_after_end = now + max(0.5, 0.3 / max(opts.speed, 1e-6))
+                    elif now > deadline_after_end:
                         break
                 if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
                     raise BusError(f"dut-shim exited early with status {procs['dut'].returncode}: "

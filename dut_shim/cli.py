@@ -12,6 +12,7 @@ exit status 0.
 from __future__ import annotations
 
 import argparse
+import logging
 import json
 import os
 import signal
@@ -82,6 +83,9 @@ def read_config(path: Path):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
+    logging.getLogger("can").addHandler(logging.NullHandler())
+    logging.getLogger("can").propagate = False
     import can
 
     import dbc

@@ -15,6 +15,7 @@ mismatch or a bus that cannot be opened: one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import logging
 import json
 import math
 import os
@@ -205,6 +206,9 @@ def _run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
+    logging.getLogger("can").addHandler(logging.NullHandler())
+    logging.getLogger("can").propagate = False
     try:
         return _run(args)
     except UsageError as err:
