@@ -36,16 +36,20 @@ def run(args) -> int:
         if opt is not None and not opt.parent.is_dir():
             raise InputError(f"--json/--markdown: folder {str(opt.parent)!r} does not exist")
     m = perf.machine()
-    rows = perf.run_all(args.quick, only, log=lambda s: print(s, file=sys.stderr, flush=True))
+
+    def save(rows, m_end=None, complete=False):
+        if args.json:
+            args.json.write_text(json.dumps({"quick": args.quick, "complete": complete, "machine": m,
+                                             "machine_end": m_end, "rows": rows}, indent=2) + "\n")
+
+    rows = perf.run_all(args.quick, only, log=lambda s: print(s, file=sys.stderr, flush=True), on_case=save)
     m_end = perf.machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
           + ", ".join(f"{k} {v}" for k, v in m["versions"].items())
           + (f"; load average {m['loadavg'][0]:.2f} at the start, {m_end['loadavg'][0]:.2f} at the end"
              if m["loadavg"] else ""))
     print(perf.format_table(rows))
-    if args.json:
-        args.json.write_text(json.dumps({"quick": args.quick, "machine": m, "machine_end": m_end, "rows": rows},
-                                        indent=2) + "\n")
+    save(rows, m_end, complete=True)
     if args.markdown:
         args.markdown.write_text(perf.format_markdown(rows))
     return 1 if any(r["name"] == "failed" for r in rows) else 0

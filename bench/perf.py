@@ -48,7 +48,8 @@ import numpy as np
 
 import dbc
 
-HIGHER, LOWER = "higher", "lower"
+HIGHER, LOWER, CLOSER = "higher", "lower", "closer to target"
+ROW_KEYS = ("case", "name", "value", "unit", "baseline", "baseline_value", "ratio", "better", "target", "met", "note")
 E2E_TARGET_RTF = 100.0
 E2E_TARGET_RATIO = 0.5
 MEMORY_LIMIT_MB = 300.0
@@ -392,8 +393,19 @@ def socketcan_rows(quick: bool) -> list[dict]:
     if st.kind == "none":
         return [_row(case, name, None, "x real time", "", None, note=f"no SocketCAN provider here: {st.reason}")]
     if not quick:
-        return socketcan.zero_loss_speed_rows(False)
+        return [normalise(r) for r in socketcan.zero_loss_speed_rows(False)]
     return socketcan_quick_rows()
+
+
+def normalise(r: dict) -> dict:
+    """A row from another module's benchmark in this module's form: every key, ratio = value / baseline,
+    ``better`` from its note ("lower is better", "closer to ... is better"; else higher)."""
+    note = str(r.get("note") or "")
+    better = LOWER if "lower is better" in note else CLOSER if "closer to" in note else HIGHER
+    out = _row(str(r.get("case", "")), str(r.get("name", "")), r.get("value"), str(r.get("unit", "")),
+               str(r.get("baseline") or ""), r.get("baseline_value"), better=r.get("better", better),
+               target=str(r.get("target") or ""), met=r.get("met"), note=note)
+    return {k: out[k] for k in ROW_KEYS}
 
 
 def socketcan_quick_rows(speed: float = 4.0, duration_s: float = 4.0) -> list[dict]:
@@ -445,9 +457,11 @@ CASES: dict[str, Callable[[bool], list[dict]]] = {
 }
 
 
-def run_all(quick: bool, only: Iterable[str] | None = None, log: Callable[[str], None] | None = None) -> list[dict]:
-    """Every case's rows, in order; a case that fails becomes one row saying why (the others still run)."""
-    rows = []
+def run_all(quick: bool, only: Iterable[str] | None = None, log: Callable[[str], None] | None = None,
+            on_case: Callable[[list[dict]], None] | None = None) -> list[dict]:
+    """Every case's rows, in order; a case that fails becomes one row saying why (the others still
+    run). ``on_case(rows so far)`` after each case (to save partial results of a long run)."""
+    rows: list[dict] = []
     for name, fn in CASES.items():
         if only and name not in only:
             continue
@@ -455,11 +469,13 @@ def run_all(quick: bool, only: Iterable[str] | None = None, log: Callable[[str],
             log(f"imu-bench perf: measuring {name} ...")
         t0 = time.perf_counter()
         try:
-            rows.extend(fn(quick))
+            rows.extend(normalise(r) for r in fn(quick))
         except Exception as err:  # noqa: BLE001 - reported in the table, never hidden
             rows.append(_row(name, "failed", None, "", "", None, note=f"{type(err).__name__}: {err}"))
         if log:
             log(f"imu-bench perf: {name} took {time.perf_counter() - t0:.1f} s")
+        if on_case is not None:
+            on_case(rows)
     return rows
 
 

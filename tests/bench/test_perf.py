@@ -43,7 +43,8 @@ def test_quick_runs_and_prints_every_row(quick):
     assert p.returncode == 0, p.stdout + p.stderr
     doc = json.loads((out / "perf.json").read_text())
     rows = doc["rows"]
-    assert doc["quick"] is True and doc["machine"]["cores"] >= 1
+    assert doc["quick"] is True and doc["complete"] is True and doc["machine"]["cores"] >= 1
+    assert all(set(r) == set(perf.ROW_KEYS) for r in rows)
     assert not [r for r in rows if r["name"] == "failed"], [r["note"] for r in rows if r["name"] == "failed"]
     for prefix in CASE_PREFIXES:  # every case of issue 9 has at least one row
         assert any(r["case"] == prefix for r in rows), prefix
@@ -57,7 +58,7 @@ def test_quick_runs_and_prints_every_row(quick):
             assert math.isfinite(r["value"]), r
         if r["baseline_value"] is not None and r["value"] is not None and r["baseline_value"] != 0:
             assert r["ratio"] == pytest.approx(r["value"] / r["baseline_value"])  # the stated definition
-        assert r["better"] in (perf.HIGHER, perf.LOWER)
+        assert r["better"] in (perf.HIGHER, perf.LOWER, perf.CLOSER)
         assert r["met"] is None  # quick mode judges no target: its runs are too short to mean anything
     assert "ratio = value / baseline value" in table
 
@@ -249,3 +250,20 @@ def test_timeline_columns_hold_the_rows():
         got = cols[name].tolist()
         assert all((math.isnan(a) and math.isnan(b)) or a == b for a, b in zip(got, want)), name
     assert Timeline().columns()["t_s"].shape == (0,)
+
+
+def test_frame_payload_copies_are_independent_and_pickle_plainly():
+    """The encoder's payloads deep-copy fast (python-can's virtual bus copies every frame per
+    receiver); a copy must still be a new buffer with the same bytes, and a pickle must not need
+    this package to load."""
+    import copy
+    import pickle
+
+    f = dbc.load("classic").encoder().encode("IMU_GYRO_X", {"SampleCounter": 1, "GyroCountX": 2})
+    g = copy.deepcopy(f)
+    assert isinstance(f.data, bytearray) and g.data == f.data and g.data is not f.data
+    g.data[3] ^= 0xFF
+    assert g.data != f.data  # independent
+    p = pickle.loads(pickle.dumps(f.data))
+    assert type(p) is bytearray and p == f.data
+    assert b"dbc.codec" not in pickle.dumps(f.data)
