@@ -76,6 +76,7 @@ def paired(request, socketcan_session, tmp_path_factory):
         dump.interrupt()  # candump closes its log on SIGINT
         dump.wait(30)
     assert run.returncode in (0, 1), run.stdout + run.stderr  # judged (the verdict is a test of its own)
+    assert (sc_dir / "result.json").is_file(), f"status {run.returncode}: " + run.stdout + run.stderr
     logs = list(dump_dir.glob("candump-*.log"))
     assert len(logs) == 1
     return layout, read_json(ref_dir / "result.json"), read_json(sc_dir / "result.json"), logs[0], sc_dir
