@@ -265,60 +265,114 @@ def period_errors_s(stamps: Iterable[float], period_s: float) -> np.ndarray:
     return np.abs(np.diff(np.asarray(list(stamps), dtype=float)) - period_s)
 
 
-def pacing_rows(quick: bool) -> list[dict]:
+def pacing_child(rate_hz: int, duration_s: float, rounds: int) -> dict:
+    """Period errors of both schedulers at ``rate_hz``, ``duration_s`` each, in ``rounds`` alternating
+    rounds (ours first in even rounds, python-can's first in odd ones), so a change of load on a
+    shared machine falls on both. Runs in a fresh child of ``imu-bench perf``: the heap and the
+    threads left by the other cases are not part of either scheduler's timing."""
     import emulator
     from bench import wiring
     from bench.scenario import load_scenario, override
 
-    duration = 2.0 if quick else 10.0
+    period = 1.0 / rate_hz
     c = dbc.load("fd")  # one frame per sample (IMU_SAMPLE): a period per sample
     sample_id = c.spec("IMU_SAMPLE").frame_id
-    rows = []
-    for rate in (100, 400):
-        period = 1.0 / rate
-        s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": "fd"})
-        cfg = wiring.imu_config(s)
-        # ours: the emulator's transmitter on absolute deadlines
+    s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate_hz, "imu.layout": "fd"})
+    cfg = wiring.imu_config(s)
+    gen = emulator.ImuGenerator(cfg, np.random.default_rng(s.run.seed))
+    enc = c.encoder()
+    k = [1]
+    each = duration_s / rounds
+    ours: list[float] = []
+    theirs: list[float] = []
+    lateness_p99 = []
+    drops = 0
+
+    def run_ours():
+        nonlocal drops
         bus = StampBus(sample_id)
         try:
             tx = emulator.Transmitter(bus, c, cfg)
-            stats = tx.run_paced(emulator.ImuGenerator(cfg, np.random.default_rng(s.run.seed)), duration, speed=1.0)
-            ours = period_errors_s(bus.stamps, period)
+            st = tx.run_paced(gen, each, speed=1.0)  # absolute deadlines, due = start + n * period
+            lateness_p99.append(st.lateness_p99_s)
+            drops += st.tx_drops
+            ours.extend(period_errors_s(bus.stamps, period).tolist())
         finally:
             bus.shutdown()
-        # python-can: its thread-based periodic task, a modifier callback re-encoding each frame
+
+    def run_theirs():
         bus = StampBus(sample_id)
+
+        def modifier(msg: can.Message) -> None:  # live counters: what a user needs for an IMU
+            k[0] += 1
+            msg.data = bytearray(enc.encode_bytes("IMU_SAMPLE", _imu_signals(k[0])))
+
         try:
-            enc = c.encoder()
-            k = [1]
-
-            def modifier(msg: can.Message) -> None:
-                k[0] += 1
-                msg.data = bytearray(enc.encode_bytes("IMU_SAMPLE", _imu_signals(k[0])))
-
-            task = bus.send_periodic(enc.encode("IMU_SAMPLE", _imu_signals(1)), period, duration=duration,
+            task = bus.send_periodic(enc.encode("IMU_SAMPLE", _imu_signals(k[0])), period, duration=each,
                                      modifier_callback=modifier)
-            time.sleep(duration + 0.2)
+            time.sleep(each + 0.1)
             task.stop()
-            theirs = period_errors_s(bus.stamps, period)
+            theirs.extend(period_errors_s(bus.stamps, period).tolist())
         finally:
             bus.shutdown()
+
+    for i in range(rounds):
+        for fn in ((run_ours, run_theirs) if i % 2 == 0 else (run_theirs, run_ours)):
+            fn()
+    return {"ours": ours, "theirs": theirs, "lateness_p99_s": max(lateness_p99), "drops": drops}
+
+
+def pacing_rows(quick: bool) -> list[dict]:
+    duration, rounds = (2.0, 2) if quick else (10.0, 4)
+    rows = []
+    for rate in (100, 400):
+        code = ("import json\nfrom bench.perf import pacing_child\n"
+                f"print(json.dumps(pacing_child({rate}, {duration!r}, {rounds})))\n")
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+        if p.returncode != 0:
+            last = p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"exit status {p.returncode}"
+            raise RuntimeError(f"pacing run at {rate} Hz failed: {last}")
+        r = json.loads(p.stdout.strip().splitlines()[-1])
+        ours, theirs = np.asarray(r["ours"]), np.asarray(r["theirs"])
         for q, label in ((50, "p50"), (99, "p99"), (100, "max")):
             o, t = float(np.percentile(ours, q)) * 1e6, float(np.percentile(theirs, q)) * 1e6
             rows.append(_row("4 pacing", f"{rate} Hz period error {label}, {duration:g} s", o, "us",
                              "python-can send_periodic + modifier_callback, same rate and duration", t, better=LOWER,
                              target="<= python-can's" if label == "p99" else "",
                              met=(o <= t) if label == "p99" and not quick else None,
-                             note=f"{len(ours)} and {len(theirs)} periods; emulator lateness p99 "
-                                  f"{stats.lateness_p99_s * 1e6:.0f} us, {stats.tx_drops} drops" if label == "p50" else ""))
+                             note=(f"{len(ours)} and {len(theirs)} periods in {rounds} alternating rounds; emulator "
+                                   f"lateness p99 {r['lateness_p99_s'] * 1e6:.0f} us, {r['drops']} drops")
+                             if label == "p50" else ""))
     return rows
 
 
 # ================================================================== 5. memory
 def peak_rss_mb() -> float:
-    """Peak resident set size of this process so far, MB (``getrusage``: KiB on Linux, bytes on macOS)."""
+    """Peak resident set size of this process so far, MB.
+
+    Linux: ``VmHWM`` of /proc/self/status, which belongs to this program's address space only
+    (``getrusage``'s ``ru_maxrss`` survives ``exec`` and so can hold the parent's size at
+    ``fork``). Elsewhere ``ru_maxrss`` (KiB on Linux and BSD, bytes on macOS).
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     v = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return v / (1024.0 * 1024.0) if sys.platform == "darwin" else v / 1024.0
+
+
+def rss_mb() -> float | None:
+    """Current resident set size, MB (Linux ``VmRSS``; None elsewhere)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
 
 
 def memory_child(rate_hz: int, minutes: float, marks_s: list[float]) -> dict:
@@ -332,12 +386,12 @@ def memory_child(rate_hz: int, minutes: float, marks_s: list[float]) -> dict:
     from bench.scenario import load_scenario, override
 
     pending = sorted(marks_s)
-    at: dict[str, float] = {}
+    at: dict[str, tuple[float, float | None]] = {}
 
     class ProbedShim(dut_shim.Shim):
         def tick(self, now_s: float):
             if pending and now_s >= pending[0]:
-                at[f"{pending.pop(0):g}"] = peak_rss_mb()
+                at[f"{pending.pop(0):g}"] = (peak_rss_mb(), rss_mb())
             return super().tick(now_s)
 
     s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate_hz, "alignment.fine_s": minutes * 60.0})
@@ -366,14 +420,15 @@ def memory_rows(quick: bool) -> list[dict]:
         raise RuntimeError(f"memory run failed: {last}")
     r = json.loads(p.stdout.strip().splitlines()[-1])
     at = r["at"]
-    early, late = at[f"{early_s:g}"], at[f"{minutes * 60.0:g}"]
+    early, late = at[f"{early_s:g}"][0], at[f"{minutes * 60.0:g}"][0]
     span = _span(early_s)
-    series = ", ".join(f"{_span(float(k))} {v:.1f}" for k, v in sorted(at.items(), key=lambda kv: float(kv[0])))
+    series = ", ".join(f"{_span(float(k))} {v[0]:.1f}" + (f" ({v[1]:.1f})" if v[1] is not None else "")
+                       for k, v in sorted(at.items(), key=lambda kv: float(kv[0])))
     rows = [
         _row("5 memory", f"peak RSS after {span} of a {minutes:g} min run at {rate} Hz, recording", early, "MB",
              "the same process after its imports, before the run", r["imports_mb"], better=LOWER,
              target=f"< {MEMORY_LIMIT_MB:.0f} MB", met=(early < MEMORY_LIMIT_MB) if not quick else None,
-             note=f"peak RSS by IMU time: {series} MB"),
+             note=f"peak RSS (current RSS) by IMU time: {series} MB"),
         _row("5 memory", f"peak RSS after {minutes:g} min at {rate} Hz, recording", late, "MB",
              f"the same run after {span}", early, better=LOWER,
              target=f"< {MEMORY_LIMIT_MB:.0f} MB and flat (ratio <= {MEMORY_FLAT_RATIO})",
