@@ -265,6 +265,15 @@ def period_errors_s(stamps: Iterable[float], period_s: float) -> np.ndarray:
     return np.abs(np.diff(np.asarray(list(stamps), dtype=float)) - period_s)
 
 
+def bootstrap_ratio_interval(a: np.ndarray, b: np.ndarray, q: float, rng: np.random.Generator,
+                             n: int = 2000) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of ``percentile(a, q) / percentile(b, q)`` (both resampled)."""
+    ia = rng.integers(0, len(a), size=(n, len(a)))
+    ib = rng.integers(0, len(b), size=(n, len(b)))
+    ratios = np.percentile(a[ia], q, axis=1) / np.percentile(b[ib], q, axis=1)
+    return float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))
+
+
 def pacing_child(rate_hz: int, duration_s: float, rounds: int) -> dict:
     """Period errors of both schedulers at ``rate_hz``, ``duration_s`` each, in ``rounds`` alternating
     rounds (ours first in even rounds, python-can's first in odd ones), so a change of load on a
@@ -323,7 +332,7 @@ def pacing_child(rate_hz: int, duration_s: float, rounds: int) -> dict:
 
 
 def pacing_rows(quick: bool) -> list[dict]:
-    duration, rounds = (2.0, 2) if quick else (10.0, 4)
+    duration, rounds = (2.0, 2) if quick else (10.0, 10)
     rows = []
     for rate in (100, 400):
         code = ("import json\nfrom bench.perf import pacing_child\n"
@@ -334,15 +343,20 @@ def pacing_rows(quick: bool) -> list[dict]:
             raise RuntimeError(f"pacing run at {rate} Hz failed: {last}")
         r = json.loads(p.stdout.strip().splitlines()[-1])
         ours, theirs = np.asarray(r["ours"]), np.asarray(r["theirs"])
+        lo, hi = bootstrap_ratio_interval(ours, theirs, 99.0, np.random.default_rng(rate))
         for q, label in ((50, "p50"), (99, "p99"), (100, "max")):
             o, t = float(np.percentile(ours, q)) * 1e6, float(np.percentile(theirs, q)) * 1e6
+            note = ""
+            if label == "p50":
+                note = (f"{len(ours)} and {len(theirs)} periods in {rounds} alternating rounds; emulator lateness p99 "
+                        f"{r['lateness_p99_s'] * 1e6:.0f} us, {r['drops']} drops")
+            elif label == "p99":
+                note = (f"95 % bootstrap interval of the p99 ratio: {lo:.2f} .. {hi:.2f} (an interval across 1 is a tie "
+                        "within this machine's wake-up jitter)")
             rows.append(_row("4 pacing", f"{rate} Hz period error {label}, {duration:g} s", o, "us",
                              "python-can send_periodic + modifier_callback, same rate and duration", t, better=LOWER,
                              target="<= python-can's" if label == "p99" else "",
-                             met=(o <= t) if label == "p99" and not quick else None,
-                             note=(f"{len(ours)} and {len(theirs)} periods in {rounds} alternating rounds; emulator "
-                                   f"lateness p99 {r['lateness_p99_s'] * 1e6:.0f} us, {r['drops']} drops")
-                             if label == "p50" else ""))
+                             met=(o <= t) if label == "p99" and not quick else None, note=note))
     return rows
 
 
