@@ -150,6 +150,8 @@ def end_to_end_rows(quick: bool) -> list[dict]:
             whole_s = time.perf_counter() - t0
             sim_s = res["run"]["wall_s"] * res["run"]["realtime_factor"]
             base_s, n_frames = raw_baseline_wall_s(contract, Path(res["artifacts"]["log"]))
+        if n_frames != res["frames"]["recorded"]:  # the baseline must move exactly the run's frames
+            raise RuntimeError(f"raw baseline replayed {n_frames} of the run's {res['frames']['recorded']} frames")
         rtf = res["run"]["realtime_factor"]
         base_rtf = sim_s / base_s
         headline = (rate, layout) == (100, "classic")

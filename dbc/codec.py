@@ -302,7 +302,8 @@ class Encoder:
     def peek_counter(self, name: str) -> int:
         return self._counters[name]
 
-    def _data(self, c: "_Compiled", signals: Mapping[str, float], counter: int | None, advance: bool) -> FrameData:
+    def _raw(self, c: "_Compiled", signals: Mapping[str, float], counter: int | None, advance: bool) -> int:
+        """The payload with the E2E counter, CRC bits still zero."""
         raw = c.encode_raw(signals)
         if raw is None:
             raw = c.encode_reference(signals)  # raises the precise EncodeError
@@ -313,9 +314,11 @@ class Encoder:
             raise EncodeError(f"{name}.{c.spec.e2e.counter_signal}: counter {counter} out of range")
         if advance:
             self._counters[name] = (counter + 1) % c.modulus
-        raw |= (counter & c.counter_mask) << c.counter_shift
-        data = FrameData(raw.to_bytes(c.length, "little"))  # CRC bytes still zero: the CRC skips them
-        crc = c.crc(data)
+        return raw | (counter & c.counter_mask) << c.counter_shift
+
+    def _data(self, c: "_Compiled", signals: Mapping[str, float], counter: int | None, advance: bool) -> FrameData:
+        data = FrameData(self._raw(c, signals, counter, advance).to_bytes(c.length, "little"))
+        crc = c.crc(data)  # the CRC bytes are still zero: the CRC skips them
         cb = c.crc_byte
         data[cb] = crc & 0xFF
         if c.crc_len == 2:
@@ -327,7 +330,9 @@ class Encoder:
         c = self._compiled.get(name)
         if c is None:
             raise EncodeError(f"no message named {name!r} in {self.contract.path.name}")
-        return bytes(self._data(c, signals, counter, advance))
+        raw = self._raw(c, signals, counter, advance)
+        n = c.length
+        return (raw | c.crc(raw.to_bytes(n, "little")) << c.crc_shift).to_bytes(n, "little")
 
     def encode(self, name: str, signals: Mapping[str, float], *, timestamp: float = 0.0,
                counter: int | None = None, advance: bool = True, channel=None) -> can.Message:
