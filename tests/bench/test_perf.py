@@ -23,6 +23,7 @@ from bench import perf
 from bench.recorder import CandumpWriter
 from bench.report import Timeline
 from bench.monitor import TimelineRow
+from tests.crc_reference import crc8_bitwise, crc16_bitwise
 
 BIN = Path(sys.executable).parent
 IMU_BENCH = str(BIN / "imu-bench")
@@ -71,24 +72,7 @@ def test_bad_case_is_one_line_exit_2():
 
 
 # ------------------------------------------------------------------------------- codec fast paths
-def _crc8_bitwise(data: bytes) -> int:
-    """CRC-8 SAE J1850, init 0, no xorout, bit by bit (the P11 definition, not the codec's table)."""
-    c = 0
-    for b in data:
-        c ^= b
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
-    return c
-
-
-def _crc16_bitwise(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE bit by bit (the P05 definition)."""
-    c = 0xFFFF
-    for b in data:
-        c ^= b << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1021) & 0xFFFF if c & 0x8000 else (c << 1) & 0xFFFF
-    return c
+_crc8_bitwise, _crc16_bitwise = crc8_bitwise, crc16_bitwise
 
 
 def _crc_by_definition(spec: dbc.MessageSpec, data: bytes) -> int:

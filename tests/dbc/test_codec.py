@@ -8,25 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 import dbc
 from dbc import Status
-
-
-def crc8_bitwise(data: bytes) -> int:
-    """Reference CRC-8 SAE J1850 with init 0, no xorout, bit by bit (not the codec's table)."""
-    c = 0
-    for b in data:
-        c ^= b
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
-    return c
-
-
-def crc16_bitwise(data: bytes) -> int:
-    c = 0xFFFF
-    for b in data:
-        c ^= b << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1021) & 0xFFFF if c & 0x8000 else (c << 1) & 0xFFFF
-    return c
+from tests.crc_reference import crc8_bitwise, crc16_bitwise
 
 
 IMU_SIGNALS = {"SampleCounter": 0x0102, "GyroCountX": 0x11223344, "GyroCountY": 0xFFFFFFFF, "GyroCountZ": 0,
