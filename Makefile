@@ -1,12 +1,14 @@
 # Two commands do all set-up on a fresh machine (Python >= 3.10, make):
 #   make demo   the paper's scenario end to end on python-can's in-process virtual bus
-#   make test   the whole test suite, the SocketCAN tier included
+#   make test   the whole test suite, the SocketCAN tier included; it may apt-get install the
+#               tier's user-mode-linux, kmod, can-utils (IMU_BENCH_INSTALL=1, root on Debian)
+#   make check  the fast tier for everyday work: no SocketCAN, no slow tests, nothing installed
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test venv wiredoc perf clean
+.PHONY: demo test check venv wiredoc perf clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { \
@@ -24,7 +26,10 @@ demo: $(STAMP)
 	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	IMU_BENCH_INSTALL=1 $(BIN)/python -m pytest
+
+check: $(STAMP)
+	$(BIN)/python -m pytest -m 'not socketcan and not slow'
 
 wiredoc: $(STAMP)
 	$(BIN)/imu-bench wiredoc

@@ -7,6 +7,9 @@ channels up. Where it has none, the channels can only exist inside a user-mode L
 (several ``exec`` at once share its channels, e.g. a ``candump`` and a ``cangen``), ``down``
 halts it. Without a running guest ``exec`` boots a one-off guest for that command. The
 command's output is streamed; its exit status is ``exec``'s.
+
+The state directory is verified before use and a guest it names is trusted only if it is the
+process we booted (``bench/socketcan_trust.py``); nothing runs apt-get unless ``--install``.
 """
 
 from __future__ import annotations
@@ -15,19 +18,23 @@ import argparse
 import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from bench import socketcan_trust as trust
 from bench.errors import InputError, SocketCANUnavailable
 
 NAME = "vcan"
 HELP = "real SocketCAN channels (native vcan, or a user-mode Linux guest): up, down, status, exec, bench"
 
 
+# what `up` makes in the state directory, and all that `up` (stale state) and `down` remove there
+STATE_ENTRIES = ("state.json", "spool", "init.sh", "console.log")
+STATE_PATTERNS = ("imubench*", "state.json.tmp*")  # UML's umid directories; interrupted writes
+
+
 def default_state_dir() -> Path:
-    uid = os.getuid() if hasattr(os, "getuid") else 0
-    return Path(tempfile.gettempdir()) / f"imu-bench-vcan-{uid}"
+    return trust.default_state_dir()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,9 +47,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         q.add_argument("--provider", choices=("auto", "native", "uml"), default="auto",
                        help="native vcan, user-mode Linux, or whichever this machine has (default)")
         q.add_argument("--state-dir", type=Path, default=None,
-                       help=f"where a background guest keeps its state (default {default_state_dir()})")
-        q.add_argument("--no-install", action="store_true",
-                       help="never apt-get install user-mode-linux, kmod, can-utils (done by default as root on Debian)")
+                       help=f"where a background guest keeps its state, a private (0700) directory "
+                            f"(default ${trust.ENV_STATE_DIR}, else {default_state_dir()})")
+        q.add_argument("--install", action="store_true",
+                       help="apt-get install user-mode-linux, kmod, can-utils (and gcc for the XSTATE shim) "
+                            "when missing (root on Debian); never done without it")
+        q.add_argument("--no-install", action="store_true", help=argparse.SUPPRESS)  # the old default
 
     q = sub.add_parser("status", help="which SocketCAN provider this machine has, and why")
     common(q)
@@ -87,11 +97,23 @@ def _status(args):
 
 
 def _state_dir(args) -> Path:
-    return args.state_dir if args.state_dir is not None else default_state_dir()
+    """The verified private state directory (created 0700); an untrusted one is refused, exit 2."""
+    return trust.private_dir(args.state_dir if args.state_dir is not None else default_state_dir())
+
+
+def _install(args) -> bool:
+    return bool(args.install)
+
+
+def _clear_state(state: Path) -> None:
+    trust.clear_state(state, STATE_ENTRIES, STATE_PATTERNS)
 
 
 def _attached(args):
-    """A session on the background guest, or None if none is running."""
+    """A session on the background guest, or None if none is running.
+
+    A state file that names a process other than the guest we booted (another command line or
+    start time, or a pid that is gone) is stale: said in one line, cleared, never signalled."""
     from bench import socketcan
 
     state = _state_dir(args)
@@ -99,6 +121,10 @@ def _attached(args):
         return None
     try:
         return socketcan.SocketCANSession.attach(state)
+    except socketcan.StaleGuest as err:
+        print(f"imu-bench: vcan: {err}", file=sys.stderr)
+        _clear_state(state)
+        return None
     except SocketCANUnavailable:
         return None
 
@@ -126,7 +152,7 @@ def _run_status(args) -> int:
         print(f"background guest: pid {guest.guest.pid}, channels {', '.join(guest.channels)}, "
               f"state {_state_dir(args)}")
     if args.probe and st.kind == "uml":
-        with socketcan.SocketCANSession(_channels(args), kind="uml", install=not args.no_install) as s:
+        with socketcan.SocketCANSession(_channels(args), kind="uml", install=_install(args)) as s:
             info = s.guest.info
             print(f"probe: user-mode Linux {info.get('kernel')} booted in {s.boot_time_s:.2f} s, {info.get('cpus')} CPU, "
                   f"channels {', '.join(info.get('channels', []))}, rmem_default {info.get('rmem_default')} bytes")
@@ -151,11 +177,8 @@ def _run_up(args) -> int:
               f"'imu-bench vcan down' halts it")
         return 0
     state = _state_dir(args)
-    if state.exists():
-        import shutil
-
-        shutil.rmtree(state)  # a stale guest's state (its UML process is gone)
-    s = socketcan.SocketCANSession(chans, kind="uml", install=not args.no_install, work_dir=state, detach=True)
+    _clear_state(state)  # a stale guest's state (its UML process is gone); the cached shim stays
+    s = socketcan.SocketCANSession(chans, kind="uml", install=_install(args), work_dir=state, detach=True)
     s.start()
     print(f"uml: user-mode Linux guest (pid {s.guest.pid}) booted in {s.boot_time_s:.2f} s with {', '.join(chans)}; "
           "these channels exist only inside the guest: run programs there with 'imu-bench vcan exec -- CMD'")
@@ -164,8 +187,6 @@ def _run_up(args) -> int:
 
 
 def _run_down(args) -> int:
-    import shutil
-
     from bench import socketcan
 
     guest = _attached(args)
@@ -173,7 +194,7 @@ def _run_down(args) -> int:
         pid = guest.guest.pid
         guest.detach = False
         guest.guest.shutdown()
-        shutil.rmtree(_state_dir(args), ignore_errors=True)
+        _clear_state(_state_dir(args))
         print(f"uml: guest (pid {pid}) halted")
         return 0
     st = _status(args)
@@ -211,7 +232,7 @@ def _run_exec(args) -> int:
     session = _attached(args)
     if session is None:
         kind = None if args.provider == "auto" else args.provider
-        session = socketcan.SocketCANSession(_channels(args), kind=kind, install=not args.no_install)
+        session = socketcan.SocketCANSession(_channels(args), kind=kind, install=_install(args))
         session.start()
     try:
         try:
@@ -258,7 +279,7 @@ def _run_bench(args) -> int:
     chans = _channels(args)
     figures = {}
     for label, rmem in (("4 MiB socket buffers", socketcan.DEFAULT_RMEM_BYTES), ("kernel default buffers", None)):
-        with socketcan.SocketCANSession(chans, kind=kind, install=not args.no_install,
+        with socketcan.SocketCANSession(chans, kind=kind, install=_install(args),
                                         rmem_bytes=rmem or socketcan.KERNEL_DEFAULT_RMEM_BYTES) as s:
             if rmem is not None:
                 print(f"provider: {s.describe()}")

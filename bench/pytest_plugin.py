@@ -18,7 +18,9 @@ gets, without any import:
   asserts the final alignment state and attitude against the truth within tolerances.
 
 Outside CI a missing SocketCAN stack skips with the reason; with ``CI=true`` it fails, unless
-``IMU_BENCH_ALLOW_NO_SOCKETCAN=1`` opts out. Nothing heavy is imported until a fixture is used.
+``IMU_BENCH_ALLOW_NO_SOCKETCAN=1`` opts out. The provider never runs apt-get unless asked:
+``IMU_BENCH_INSTALL=1`` or ``--socketcan-install`` (``make test`` and ``.ci/run`` ask). Nothing
+heavy is imported until a fixture is used.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ ENV_PROVIDER = "IMU_BENCH_SOCKETCAN"
 ENV_INTERFACE = "IMU_BENCH_CAN_INTERFACE"
 ENV_CHANNEL = "IMU_BENCH_CAN_CHANNEL"
 ENV_BITRATE = "IMU_BENCH_CAN_BITRATE"
+ENV_INSTALL = "IMU_BENCH_INSTALL"  # 1: the socketcan_session fixture may run apt-get (make test, CI)
 
 MARKER = "socketcan"
 PROVIDER_CHANNELS = ("vcan0", "vcan1")
@@ -56,6 +59,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--can-channel", default=None, help=f"channel of --can-interface (default: ${ENV_CHANNEL})")
     group.addoption("--can-bitrate", default=None, type=int,
                     help=f"bitrate of --can-interface in bit/s (default: ${ENV_BITRATE})")
+    group.addoption("--socketcan-install", action="store_true", default=False,
+                    help=f"let the provider apt-get install user-mode-linux, kmod, can-utils when missing "
+                         f"(root on Debian; default: ${ENV_INSTALL}=1, else never)")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -164,8 +170,10 @@ def socketcan_session(pytestconfig: pytest.Config):
     if want not in ("auto", "native", "uml"):
         raise pytest.UsageError(f"{ENV_PROVIDER} must be auto, native or uml, got {want!r}")
     try:
+        install = bool(pytestconfig.getoption("socketcan_install")) or \
+            os.environ.get(ENV_INSTALL, "").strip().lower() in _TRUE
         session = socketcan.SocketCANSession(PROVIDER_CHANNELS, kind=None if want == "auto" else want,
-                                             install=True)
+                                             install=install)
         session.start()
     except SocketCANUnavailable as err:
         _unavailable(str(err))

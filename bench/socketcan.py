@@ -25,9 +25,11 @@ Library calls::
 
 Debian's user-mode Linux 6.1 cannot restore the FPU state of hosts whose XSAVE area is larger
 than its fixed buffer (CPUs with AMX): every guest process dies with "ptrace set fp regs
-failed, errno = 14". The kernel is then run with a tiny ``LD_PRELOAD`` shim (C source below,
-compiled with the host's C compiler) that completes the short XSTATE regset with the host's
-own bytes; it changes nothing where the sizes already agree.
+failed, errno = 14". The kernel is then run with a tiny ``LD_PRELOAD`` shim (C source in
+``bench/socketcan_xstate.c``, compiled with the host's C compiler into the private state
+directory and verified by its SHA-256 before each use) that completes the short XSTATE regset
+with the host's own bytes; it changes nothing where the sizes already agree. What the provider
+trusts (its state directory, the guest's pid, spool files, the shim) is ``bench/socketcan_trust.py``.
 
 Nothing here reads configuration: the command-line front end is ``bench/cmd_vcan.py``, the
 pytest fixtures are in ``bench/pytest_plugin.py``, the guest's side is ``bench/socketcan_guest.py``
@@ -51,6 +53,7 @@ import time
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
+from bench import socketcan_trust as trust
 from bench.errors import SocketCANUnavailable
 from bench.socketcan_guest import atomic_write_json as _atomic_write_json
 from bench.socketcan_guest import first_line as _first_line
@@ -321,7 +324,8 @@ def uml_status(host: HostEnv, context: str) -> ProviderStatus:
         return ProviderStatus("uml", f"{context}; using {why_uml} with vcan.ko", uml=kernel)
     if host.is_root and host.is_debian:
         return ProviderStatus("uml", f"{context}; {why_uml if kernel is None else 'missing ' + ', '.join(missing)}: "
-                                     f"will apt-get install {' '.join(missing)}", uml=kernel, install=missing)
+                                     f"needs apt-get install {' '.join(missing)} (done only when asked: "
+                                     f"--install, {trust.ENV_INSTALL}=1)", uml=kernel, install=missing)
     if missing == ("can-utils",):  # the guest works; the tier's candump/cangen/canplayer peers do not
         return ProviderStatus("uml", f"{context}; using {why_uml} with vcan.ko; can-utils is not installed "
                                      "(candump, cangen, canplayer)", uml=kernel)
@@ -348,104 +352,40 @@ def apt_install(packages: Sequence[str], host: HostEnv, *, timeout_s: float = 90
 
 
 # ----------------------------------------------------------------------------- the XSTATE shim
-XSTATE_SHIM_C = r"""
-/* imu-can-bench: let user-mode Linux 6.1 restore FPU state on hosts with a large XSAVE area.
- * UML reads and writes the NT_X86_XSTATE regset with a fixed-size buffer. The host kernel
- * truncates a short GETREGSET but refuses a short SETREGSET with EFAULT (it wants the whole
- * user XSAVE area), so on CPUs with AMX every guest process dies ("ptrace set fp regs failed,
- * errno = 14"). This wrapper keeps the full area per traced pid: GETREGSET fetches it whole and
- * hands UML its prefix; SETREGSET writes UML's prefix over the cached area and sets it whole.
- * Between UML's GET and SET the traced process is stopped, so the cached tail is its own state.
- * Where UML's buffer is already large enough, calls pass straight through. */
-#define _GNU_SOURCE
-#include <dlfcn.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <string.h>
-#include <sys/ptrace.h>
-#include <sys/types.h>
-#include <sys/uio.h>
-
-#ifndef NT_X86_XSTATE
-#define NT_X86_XSTATE 0x202
-#endif
-#define SLOTS 128
-#define AREA 32768
-
-typedef long (*ptrace_fn)(int, pid_t, void *, void *);
-struct slot { pid_t pid; size_t len; unsigned char area[AREA] __attribute__((aligned(64))); };
-static struct slot slots[SLOTS];
-static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
-static ptrace_fn real_ptrace;
-
-static long get_whole(pid_t pid, void *addr, struct slot *s)
-{
-    struct iovec iov = { s->area, AREA };
-    long r = real_ptrace(PTRACE_GETREGSET, pid, addr, &iov);
-    if (r == -1) { s->pid = 0; return -1; }
-    s->pid = pid;
-    s->len = iov.iov_len;
-    return r;
-}
-
-long ptrace(enum __ptrace_request request, ...)
-{
-    va_list ap;
-    va_start(ap, request);
-    pid_t pid = va_arg(ap, pid_t);
-    void *addr = va_arg(ap, void *);
-    void *data = va_arg(ap, void *);
-    va_end(ap);
-    if (!real_ptrace)
-        real_ptrace = (ptrace_fn)dlsym(RTLD_NEXT, "ptrace");
-    if ((request != PTRACE_GETREGSET && request != PTRACE_SETREGSET)
-        || (unsigned long)addr != NT_X86_XSTATE || data == NULL)
-        return real_ptrace(request, pid, addr, data);
-    struct iovec *uiov = data;
-    long r;
-    pthread_mutex_lock(&lock);
-    struct slot *s = &slots[(unsigned)pid % SLOTS];
-    if (request == PTRACE_GETREGSET) {
-        r = get_whole(pid, addr, s);
-        if (r != -1) {
-            size_t n = uiov->iov_len < s->len ? uiov->iov_len : s->len;
-            memcpy(uiov->iov_base, s->area, n);
-            uiov->iov_len = n;
-        }
-    } else if (s->pid != pid && get_whole(pid, addr, s) == -1) {
-        r = -1;
-    } else if (uiov->iov_len >= s->len) {
-        r = real_ptrace(request, pid, addr, data);
-        s->pid = 0;
-    } else {
-        struct iovec iov = { s->area, s->len };
-        memcpy(s->area, uiov->iov_base, uiov->iov_len);
-        r = real_ptrace(PTRACE_SETREGSET, pid, addr, &iov);
-        if (r == -1)
-            s->pid = 0;
-    }
-    pthread_mutex_unlock(&lock);
-    return r;
-}
-"""
+XSTATE_SHIM_C = (Path(__file__).resolve().parent / "socketcan_xstate.c").read_text()  # package data
 
 
 def build_xstate_shim(dest_dir: Path, host: HostEnv) -> Path | None:
-    """Compile the XSTATE shim into ``dest_dir``; None when there is no C compiler."""
+    """The XSTATE shim compiled from our own source into the private ``dest_dir``; None without a C compiler.
+
+    A shim already there is used only if its SHA-256 is the one recorded when this code compiled
+    it (``uml-xstate-*.so.sha256`` beside it); anything else is rebuilt, never loaded."""
     cc = host.which("cc") or host.which("gcc")
     if cc is None:
         return None
+    dest_dir = trust.private_dir(dest_dir)
     digest = hashlib.sha256(XSTATE_SHIM_C.encode()).hexdigest()[:12]
     so = dest_dir / f"uml-xstate-{digest}.so"
-    if so.exists():
+    if trust.verified_file(so, shim_digest_path(so)):
         return so
     src = dest_dir / f"uml-xstate-{digest}.c"
-    src.write_text(XSTATE_SHIM_C)
-    r = host.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(src), "-ldl", "-lpthread"])
+    trust.write_private(src, XSTATE_SHIM_C.encode())
+    tmp = dest_dir / f".uml-xstate-{digest}.{os.getpid()}.{secrets.token_hex(4)}.so"
+    r = host.run([cc, "-O2", "-shared", "-fPIC", "-o", str(tmp), str(src), "-ldl", "-lpthread"])
     if r.returncode != 0:
+        tmp.unlink(missing_ok=True)
         raise SocketCANUnavailable(f"cannot build the user-mode Linux XSTATE shim with {cc}: "
                                    f"{_first_line(r.stderr) or r.returncode}")
+    os.chmod(tmp, 0o700)
+    trust.write_private(shim_digest_path(so), (trust.sha256_file(tmp) + "\n").encode())
+    os.replace(tmp, so)
+    if not trust.verified_file(so, shim_digest_path(so)):
+        raise SocketCANUnavailable(f"the XSTATE shim {so} changed while it was being installed; refusing it")
     return so
+
+
+def shim_digest_path(so: Path) -> Path:
+    return so.with_name(so.name + ".sha256")
 
 
 _XSTATE_FAILURE = "ptrace set fp regs failed"
@@ -491,15 +431,21 @@ def _pid_alive(pid: int) -> bool:
 
 
 def guest_environment(env: Mapping[str, str] | None, python: str) -> dict[str, str]:
-    """The environment of a guest command: ``env`` (default: this process's, as subprocess does),
-    with the interpreter's directory and the sbin directories on PATH."""
-    out = dict(os.environ if env is None else env)
+    """The environment of a guest command: ``env`` as given, or by default the variables of this
+    process's environment that :data:`bench.socketcan_trust.ENV_ALLOW` names (never its secrets:
+    they would be written to a spool file); with the interpreter's directory and the sbin
+    directories on PATH."""
+    out = trust.allowed_environment(os.environ) if env is None else dict(env)
     path = [p for p in out.get("PATH", "").split(os.pathsep) if p]
     head = [str(Path(python).parent)]
     tail = [d for d in ("/usr/local/sbin", "/usr/local/bin", "/usr/sbin", "/usr/bin", "/sbin", "/bin") if d not in path]
     out["PATH"] = os.pathsep.join([h for h in head if h not in path] + path + tail)
     out.setdefault("HOME", "/root")
     return out
+
+
+class StaleGuest(SocketCANUnavailable):
+    """A state directory names a guest that is not (or no longer) the one we booted there."""
 
 
 class UmlGuest:
@@ -524,12 +470,14 @@ class UmlGuest:
         self.pid: int | None = None
         self.boot_time_s: float | None = None
         self.info: dict = {}
+        self.identity: tuple[list[str], int] | None = None  # (cmdline, start ticks) of the UML kernel
 
     # -- boot / attach / shutdown
     def boot(self, timeout_s: float = DEFAULT_BOOT_TIMEOUT_S, *, detach: bool = False) -> float:
         """Boot and wait for the command server; returns the boot time in seconds."""
-        for d in ("cmd", "sig", "run"):
-            (self.spool / d).mkdir(parents=True, exist_ok=True)
+        trust.private_dir(self.work_dir)
+        for d in (self.spool, self.spool / "cmd", self.spool / "sig", self.spool / "run"):
+            d.mkdir(mode=0o700, exist_ok=True)
         _atomic_write_json(self.spool / "config.json", {
             "channels": list(self.channels), "modules": [str(m) for m in self.kernel.modules],
             "rmem_bytes": self.rmem_bytes, "mtu": CANFD_MTU, "txqueuelen": TXQUEUELEN,
@@ -538,18 +486,22 @@ class UmlGuest:
             self._start_lease()
         init = self.work_dir / "init.sh"
         pkg_root = str(Path(__file__).resolve().parents[1])
-        init.write_text(_INIT_SH.format(spool=_sh_quote(str(self.spool)), python=_sh_quote(self.python),
-                                        pythonpath=_sh_quote(pkg_root)))
-        init.chmod(0o755)
+        trust.write_private(init, _INIT_SH.format(spool=_sh_quote(str(self.spool)), python=_sh_quote(self.python),
+                                                  pythonpath=_sh_quote(pkg_root)).encode())
+        init.chmod(0o700)
         umid = f"imubench{os.getpid()}{secrets.token_hex(3)}"
         argv = [str(self.kernel.binary), f"mem={self.mem_mb}M", "root=/dev/root", "rootfstype=hostfs",
                 "rootflags=/", "rw", f"init={init}", "con=null", "con0=fd:0,fd:1", f"umid={umid}",
                 f"uml_dir={self.work_dir}"]
         env = {k: v for k, v in os.environ.items() if k not in ("TMPDIR", "TMP", "TEMP", "LD_PRELOAD")}
         if self.shim is not None:
+            if not trust.verified_file(self.shim, shim_digest_path(self.shim)):
+                raise SocketCANUnavailable(f"refusing to preload {self.shim}: not the XSTATE shim this bench built "
+                                           "(its SHA-256 differs from the one recorded)")
             env["LD_PRELOAD"] = str(self.shim)
         t0 = time.monotonic()
-        with open(self.console, "wb") as console:
+        fd = os.open(self.console, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+        with open(fd, "wb") as console:
             self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=console, stderr=subprocess.STDOUT,
                                          env=env, start_new_session=True, close_fds=True)
         self.pid = self.proc.pid
@@ -566,10 +518,16 @@ class UmlGuest:
             time.sleep(0.02)
         self.boot_time_s = time.monotonic() - t0
         self.info = ready
+        ident = trust.process_identity(self.pid)
+        if ident is None:
+            why = self._boot_failure(self.spool / "init-failed", timeout_s)
+            self.kill()
+            raise SocketCANUnavailable(why)
+        self.identity = ident  # what attach() and kill() check a pid against before trusting it
         _atomic_write_json(self.work_dir / "state.json", {
-            "uml_pid": self.pid, "binary": str(self.kernel.binary), "version": self.kernel.version,
-            "channels": list(self.channels), "python": self.python, "boot_time_s": self.boot_time_s,
-            "started": time.time()})
+            "uml_pid": self.pid, "argv": ident[0], "start_ticks": ident[1], "binary": str(self.kernel.binary),
+            "version": self.kernel.version, "channels": list(self.channels), "python": self.python,
+            "boot_time_s": self.boot_time_s, "started": time.time()})
         if detach:
             self.proc = None  # leave it running after this process exits
         return self.boot_time_s
@@ -614,15 +572,19 @@ class UmlGuest:
     @classmethod
     def attach(cls, work_dir: Path, kernel: UmlKernel | None = None) -> "UmlGuest":
         """A handle on a guest booted earlier (by another process) in ``work_dir``."""
-        work_dir = Path(work_dir)
+        work_dir = trust.private_dir(Path(work_dir))
         state = _read_json(work_dir / "state.json")
         if state is None:
             raise SocketCANUnavailable(f"no user-mode Linux guest in {work_dir} (run 'imu-bench vcan up' first)")
+        ours, why = trust.is_our_guest(state, work_dir)
+        if not ours:
+            raise StaleGuest(f"not trusting {work_dir / 'state.json'}: {why}; treating it as stale")
         if kernel is None:
             kernel = UmlKernel(binary=Path(state["binary"]), version=state["version"], modules_dir=Path(),
                                modules=())
         g = cls(kernel, state["channels"], work_dir, python=state["python"])
         g.pid = int(state["uml_pid"])
+        g.identity = ([str(a) for a in state["argv"]], int(state["start_ticks"]))
         g.boot_time_s = state.get("boot_time_s")
         g.info = _read_json(g.spool / "ready.json") or {}
         if not g.alive() or (g.spool / "stopped").exists():
@@ -632,7 +594,11 @@ class UmlGuest:
     def alive(self) -> bool:
         if self.proc is not None:
             return self.proc.poll() is None
-        return self.pid is not None and _pid_alive(self.pid)
+        return self.pid is not None and self._is_ours()
+
+    def _is_ours(self) -> bool:
+        """A pid we did not start (attached) is ours only while its cmdline and start time are the guest's."""
+        return self.identity is not None and trust.process_identity(self.pid) == tuple(self.identity)
 
     def shutdown(self, timeout_s: float = 20.0) -> None:
         """Stop the command server (its commands get SIGTERM, then SIGKILL) and halt the guest."""
@@ -653,7 +619,7 @@ class UmlGuest:
         self._stop_lease()
         if self.pid is None:
             return
-        if self.alive():
+        if self.alive():  # our child, or a pid whose cmdline and start time are the guest's
             try:
                 os.killpg(self.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
@@ -675,7 +641,7 @@ class UmlGuest:
             raise SocketCANUnavailable(f"the user-mode Linux guest is not running (log: {self.console})")
         cmd_id = f"{os.getpid()}-{time.monotonic_ns()}-{secrets.token_hex(3)}"
         run_dir = self.spool / "run" / cmd_id
-        run_dir.mkdir(parents=True)
+        run_dir.mkdir(mode=0o700)
         _atomic_write_json(self.spool / "cmd" / f"{cmd_id}.json", {
             "argv": argv, "env": guest_environment(env, self.python),
             "cwd": os.fspath(cwd) if cwd is not None else os.getcwd()})
@@ -836,8 +802,9 @@ class HostSession:
 
     def start(self) -> "HostSession":
         if self.work_dir is None:
-            self.work_dir = Path(tempfile.mkdtemp(prefix="imu-bench-cmd-"))
-        self.work_dir.mkdir(parents=True, exist_ok=True)
+            self.work_dir = Path(tempfile.mkdtemp(prefix="imu-bench-cmd-"))  # 0700, a fresh random name
+        else:
+            self.work_dir = trust.private_dir(self.work_dir)
         return self
 
     def __enter__(self):
@@ -954,8 +921,9 @@ class SocketCANSession(HostSession):
             if not status.install:
                 raise SocketCANUnavailable(f"user-mode Linux unavailable: {status.reason}")
             if not self.install:
-                raise SocketCANUnavailable(f"user-mode Linux needs {' '.join(status.install)} installed "
-                                           "(apt-get install -y ... as root, or install=True)")
+                raise SocketCANUnavailable(f"user-mode Linux needs {' '.join(status.install)}, not installed; "
+                                           f"nothing runs apt-get unless asked: 'imu-bench vcan up --install', "
+                                           f"or {trust.ENV_INSTALL}=1 for the tests and CI")
             apt_install(status.install, self.host)
             kernel, why = find_uml(self.host)
             if kernel is None:
@@ -970,7 +938,8 @@ class SocketCANSession(HostSession):
             if shim is not None or not (self.install and self.host.is_root and self.host.is_debian):
                 raise SocketCANUnavailable(
                     "user-mode Linux cannot restore this CPU's XSAVE state ('ptrace set fp regs failed'); "
-                    "the bench's LD_PRELOAD shim needs a C compiler: apt-get install -y gcc libc6-dev") from None
+                    "the bench's LD_PRELOAD shim needs a C compiler: apt-get install -y gcc libc6-dev "
+                    f"(or ask the bench to: --install, {trust.ENV_INSTALL}=1)") from None
             apt_install(SHIM_PACKAGES, self.host)
             shim = build_xstate_shim(self.work_dir, self.host)
             self.boot_time_s = self._boot(kernel, shim)

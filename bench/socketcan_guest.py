@@ -66,13 +66,27 @@ def first_line(text: str) -> str:
     return ""
 
 
+def private_open(path: Path) -> int:
+    """A new file, mode 0600, refusing one that exists already or a symbolic link (O_EXCL|O_NOFOLLOW)."""
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+
+
 def atomic_write_json(path: Path, obj) -> None:
-    """Write JSON so that a reader on the other side of hostfs sees all of it or nothing."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(obj, f)
-        f.flush()
-    os.replace(tmp, path)
+    """Write JSON so that a reader on the other side of hostfs sees all of it or nothing.
+
+    The file is private (0600): spool files carry command lines and environments."""
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}.{os.urandom(4).hex()}")
+    try:
+        with open(private_open(tmp), "w") as f:
+            json.dump(obj, f)
+            f.flush()
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def read_json(path: Path):
@@ -153,9 +167,13 @@ def guest_server(spool: Path, *, setup: bool = True, poll_s: float = 0.02) -> in
                 continue
             cmd_id = name[: -len(".json")]
             run_dir = spool / "run" / cmd_id
-            run_dir.mkdir(parents=True, exist_ok=True)
-            out = open(run_dir / "stdout", "wb")
-            err = open(run_dir / "stderr", "wb")
+            run_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+            try:
+                out = open(private_open(run_dir / "stdout"), "wb")
+                err = open(private_open(run_dir / "stderr"), "wb")
+            except OSError as e:  # a planted output file: refuse to write through it
+                atomic_write_json(run_dir / "started.json", {"error": f"{e.strerror}: {e.filename}", "errno": e.errno})
+                continue
             try:
                 proc = subprocess.Popen(req["argv"], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
                                         env=req.get("env"), cwd=req.get("cwd"), start_new_session=True)
