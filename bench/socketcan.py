@@ -392,6 +392,7 @@ _XSTATE_FAILURE = "ptrace set fp regs failed"
 
 _INIT_SH = """#!/bin/sh
 # imu-can-bench: init of a user-mode Linux guest (written by bench/socketcan.py)
+umask 077  # spool, command output: private to the owner
 PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 export PATH
 SPOOL={spool}

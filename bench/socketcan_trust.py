@@ -111,11 +111,14 @@ def private_dir(path: Path) -> Path:
     """Create ``path`` (mode 0700, parents as needed) if missing, then verify it; returns it."""
     path = Path(os.path.abspath(path))
     if not os.path.lexists(path):
+        missing = [d for d in (path, *path.parents) if not os.path.lexists(d)]
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            os.mkdir(path, 0o700)
-        except FileExistsError:
-            pass
+            for d in reversed(missing):  # parents we create are ours alone too (the umask may be 0)
+                try:
+                    os.mkdir(d, 0o700)
+                    os.chmod(d, 0o700)
+                except FileExistsError:
+                    pass
         except OSError as err:
             raise UntrustedPath(f"vcan state directory {path}: cannot create it: {err.strerror}") from None
     verify_private_dir(path)

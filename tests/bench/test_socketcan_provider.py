@@ -11,6 +11,7 @@ import json
 import math
 import os
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -26,6 +27,14 @@ from bench import socketcan_perf as perf
 from bench.errors import SocketCANUnavailable
 
 IMU_BENCH = str(Path(sys.executable).parent / "imu-bench")
+
+
+@pytest.fixture(autouse=True)
+def _private_vcan_state(tmp_path, monkeypatch):
+    """`imu-bench vcan` children of these tests keep state in tmp_path, never in the shared default."""
+    from bench import socketcan_trust
+
+    monkeypatch.setenv(socketcan_trust.ENV_STATE_DIR, str(tmp_path / "vcan-state"))
 
 
 # ============================================================================= a simulated iproute2
@@ -399,6 +408,13 @@ def test_server_default_environment_is_ours_with_the_interpreter_on_path(server_
     parts = path.split(":")
     assert parts[0] == str(Path(sys.executable).parent) and "/opt/x" in parts and "/usr/sbin" in parts and y == "7"
     assert sc.guest_environment(None, sys.executable)["HOME"] == os.environ.get("HOME", "/root")
+
+
+def test_server_writes_command_output_and_spool_files_private(server_session):
+    h = server_session.spawn(["sh", "-c", "echo secret; echo more >&2"])
+    assert h.wait(30) == 0
+    for f in (h.stdout_path, h.stderr_path, h.run_dir / "started.json", h.run_dir / "exit.json"):
+        assert stat.S_IMODE(os.lstat(f).st_mode) == 0o600, f  # 0644 under the usual umask before
 
 
 def test_server_reports_a_missing_program_and_a_missing_cwd_as_oserror(server_session, tmp_path):
