@@ -58,6 +58,15 @@ def stranger():
     p.wait(10)
 
 
+def _survives(p: subprocess.Popen) -> bool:
+    """Still running a second after a SIGKILL would have been sent (a SIGKILLed sleep dies in microseconds)."""
+    try:
+        p.wait(1.0)
+    except subprocess.TimeoutExpired:
+        return True
+    return False
+
+
 def _plant(state: Path, pid: int, **extra) -> None:
     """A state.json as `vcan up` writes it, naming ``pid`` (written by someone else: us, as the attacker)."""
     doc = {"uml_pid": pid, "binary": "/usr/bin/linux.uml", "version": "6.1", "channels": ["vcan0"],
@@ -140,7 +149,7 @@ def test_down_never_kills_a_process_a_planted_state_names(tmp_path, stranger):
     for forged in _forgeries(state, stranger.pid):
         _plant(state, stranger.pid, **forged)
         r = _vcan("down", "--state-dir", str(state), "-c", "imbtrust0", timeout=120)  # no real channel
-        assert stranger.poll() is None, f"vcan down killed pid {stranger.pid} named by {forged}"
+        assert _survives(stranger), f"vcan down killed pid {stranger.pid} named by {forged}"
         assert r.returncode == 0, r.stderr
         lines = [x for x in r.stderr.splitlines() if "not trusting" in x]
         assert len(lines) == 1 and f"{state / 'state.json'}" in lines[0] and "treating it as stale" in lines[0], \
@@ -164,7 +173,7 @@ def test_an_attached_guest_is_signalled_only_while_it_is_the_same_process(tmp_pa
     cmdline, ticks = trust.process_identity(stranger.pid)
     g.identity = (cmdline, ticks + 1)  # the pid was reused by another process since attach()
     g.kill()
-    assert stranger.poll() is None
+    assert _survives(stranger)
     g.identity, g.pid = (cmdline, ticks), stranger.pid
     g.kill()  # the very process: killed
     assert stranger.wait(10) == -9

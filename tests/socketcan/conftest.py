@@ -10,6 +10,14 @@ import sys
 
 import pytest
 
+from bench import socketcan_trust
+
+
+@pytest.fixture(autouse=True)
+def _private_vcan_state(tmp_path, monkeypatch):
+    """`imu-bench vcan` children of the tier keep their state in tmp_path, never in the shared default."""
+    monkeypatch.setenv(socketcan_trust.ENV_STATE_DIR, str(tmp_path / "vcan-state"))
+
 
 @pytest.fixture
 def run_py(socketcan_session):

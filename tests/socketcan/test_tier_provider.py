@@ -220,3 +220,31 @@ def test_cli_up_exec_down_share_one_set_of_channels(socketcan_session, tmp_path)
     finally:
         down = _vcan("down", "--state-dir", state, *chans)
     assert down.returncode == 0, down.stderr
+
+
+def test_cli_up_boots_its_own_guest_over_a_planted_state_and_exec_keeps_secrets_out(socketcan_session, tmp_path):
+    # issue 13: a state.json planted in the state directory, naming an unrelated process, made
+    # `up` report "already running"; `exec` handed the guest (and its spool file) every variable
+    if socketcan_session.kind != "uml":
+        pytest.skip("the background guest is the user-mode Linux provider's")
+    state = tmp_path / "state"
+    state.mkdir(mode=0o700)
+    stranger = subprocess.Popen(["sleep", "120"], start_new_session=True)
+    chans = ["-c", "vcan7"]
+    try:
+        (state / "state.json").write_text(json.dumps({"uml_pid": stranger.pid, "binary": "/usr/bin/linux.uml",
+                                                      "version": "6.1", "channels": ["vcan7"],
+                                                      "python": sys.executable}))
+        up = _vcan("up", "--state-dir", str(state), *chans)
+        assert up.returncode == 0 and "booted in" in up.stdout and "already running" not in up.stdout, up
+        assert "not trusting" in up.stderr and stranger.poll() is None
+        env = {**os.environ, "IMU_TEST_SECRET_TOKEN": "hunter2", "IMU_BENCH_PASSED": "yes"}
+        r = _vcan("exec", "--state-dir", str(state), "--", "sh", "-c",
+                  'echo "${IMU_TEST_SECRET_TOKEN-unset} ${IMU_BENCH_PASSED-unset}"', env=env)
+        assert (r.returncode, r.stdout) == (0, "unset yes\n"), r.stderr
+    finally:
+        down = _vcan("down", "--state-dir", str(state), *chans)
+        stranger.kill()
+        stranger.wait(10)
+    assert down.returncode == 0 and "halted" in down.stdout, down
+    assert sorted(p.name for p in state.iterdir() if not p.name.startswith("uml-xstate-")) == []
