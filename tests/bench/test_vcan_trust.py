@@ -91,6 +91,17 @@ def test_default_state_dir_is_private_not_predictable_in_tmp(tmp_path, monkeypat
     assert cmd_vcan.default_state_dir() == tmp_path / "override"
 
 
+def test_the_override_keeps_the_cli_out_of_the_shared_default(tmp_path):
+    # what makes the tests hermetic: every `imu-bench vcan` child of a test is pointed at tmp_path
+    home = tmp_path / "home"
+    home.mkdir()
+    r = _vcan("status", env={"HOME": str(home), "XDG_RUNTIME_DIR": "", "XDG_CACHE_HOME": "",
+                             trust.ENV_STATE_DIR: str(tmp_path / "mine")})
+    assert r.returncode in (0, 2) and "Traceback" not in r.stderr, r.stderr
+    assert stat.S_IMODE(os.lstat(tmp_path / "mine").st_mode) == 0o700
+    assert not (home / ".cache").exists()
+
+
 def test_state_dir_is_created_0700_whatever_the_umask(tmp_path):
     old = os.umask(0)
     try:
