@@ -403,7 +403,14 @@ mount -t sysfs sysfs /sys || fail "mount -t sysfs failed"
 mkdir -p /dev/shm /dev/pts
 mount -t tmpfs -o mode=1777 tmpfs /dev/shm || fail "mount tmpfs on /dev/shm failed"
 mount -t devpts devpts /dev/pts 2>/dev/null
+# the guest's own /run would hide a spool under the host's /run ($XDG_RUNTIME_DIR): carry it over
+case "$SPOOL" in /run/*)
+    mkdir -p /dev/shm/.imu-spool && mount --bind "$SPOOL" /dev/shm/.imu-spool || fail "cannot bind $SPOOL";;
+esac
 mount -t tmpfs -o mode=755 tmpfs /run || fail "mount tmpfs on /run failed"
+case "$SPOOL" in /run/*)
+    mkdir -p "$SPOOL" && mount --move /dev/shm/.imu-spool "$SPOOL" || {{ echo "cannot keep $SPOOL" >&2; off; }};;
+esac
 cd / || fail "cd / failed"
 PYTHONPATH={pythonpath} {python} -m bench.socketcan_guest serve --spool "$SPOOL" \\
     > "$SPOOL/server.out" 2>&1 || fail "guest server exited with status $?: $(tail -n 1 "$SPOOL/server.out")"

@@ -125,7 +125,8 @@ def _bad_dirs(tmp_path: Path) -> list[tuple[str, Path, str]]:
     cases = [("symlink", tmp_path / "link", "is a symbolic link"),
              ("mode", open_dir, "mode 0755, must be 0700"),
              ("file", tmp_path / "file", "is not a directory"),
-             ("parent", shared / "state", f"its parent {shared} is writable by others (mode 0777) without the sticky bit")]
+             ("parent", shared / "state",
+              f"its parent {shared} is writable by others (mode 0777) without the sticky bit")]
     if os.geteuid() == 0:
         theirs = _private(tmp_path / "theirs")
         os.chown(theirs, 65534, 65534)
