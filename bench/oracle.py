@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from bench.oracle_loop import Loop, m1 as _m1, m2 as _m2
 from bench.scenario import Scenario, load_scenario
 
 # ------------------------------------------------------------------------------ constants
@@ -219,22 +220,6 @@ def north_bias_rate_heading_rad(t_s, *, b_v_ug: float, tau_s: float, lat_rad: fl
 # ---------------------------------------------------------------------- small numerics
 
 
-def _m1(z):
-    """(e^z - 1)/z, accurate near 0 (real or complex arrays)."""
-    z = np.asarray(z)
-    small = np.abs(z) < 1e-5
-    zs = np.where(small, 1.0, z)
-    return np.where(small, 1.0 + z / 2.0 + z * z / 6.0, np.expm1(zs) / zs)
-
-
-def _m2(z):
-    """(z e^z - (e^z - 1))/z^2 = integral_0^1 u e^(z u) du, accurate near 0."""
-    z = np.asarray(z)
-    small = np.abs(z) < 1e-3
-    zs = np.where(small, 1.0, z)
-    return np.where(small, 0.5 + z / 3.0 + z * z / 8.0 + z ** 3 / 30.0, (zs * np.exp(zs) - np.expm1(zs)) / zs ** 2)
-
-
 def _g2(z):
     """(e^z - 1 - z)/z^2 = integral_0^1 (1 - u) e^(z u) du, accurate near 0 (complex ok)."""
     z = np.asarray(z, complex)
@@ -302,123 +287,6 @@ def _l1_norm(num, den, n: int = 40000) -> float:
 # ----------------------------------------------------------------------- the loop model
 
 
-class _Axis:
-    """One horizontal axis of the loop: ``x' = -k_b v + D``, ``v' = G x - k v + B``.
-
-    Inputs are sums of labelled terms ``(label, lambda, B, D)`` meaning ``B e^(lambda t)`` into the
-    velocity and ``D e^(lambda t)`` into the angle. The solution for t >= t_f is exact: particular
-    ``sum H(lambda) e^(lambda t)`` plus the homogeneous transient from x(t_f) = x0, v(t_f) = 0.
-    """
-
-    def __init__(self, terms, *, k: float, k_b: float, G: float, t_f: float, x0: float):
-        self.k, self.k_b = k, k_b
-        self.w2 = k_b * G
-        self.sigma = k / 2.0
-        self.q = self.w2 - self.sigma ** 2
-        self.t_f = t_f
-        self.terms = []
-        for label, lam, B, D in terms:
-            coef = ((lam + k) * D - k_b * B) / (lam * lam + k * lam + self.w2)
-            self.terms.append((label, lam, coef, D))
-        self.x0 = x0
-        self.a = x0 - self.xp(t_f)
-        self.xd0 = self.D(t_f) - self.xpd(t_f)
-        self.b = self.xd0 + self.sigma * self.a
-
-    # particular solution and the input D, optionally restricted to labels
-    def _sum(self, t, which, labels=None, order=0):
-        t = np.asarray(t, float)
-        out = np.zeros_like(t)
-        for label, lam, coef, D in self.terms:
-            if labels is not None and label not in labels:
-                continue
-            amp = coef if which == "x" else D
-            out = out + amp * lam ** order * np.exp(lam * t)
-        return out
-
-    def xp(self, t, labels=None):
-        return self._sum(t, "x", labels)
-
-    def xpd(self, t, labels=None):
-        return self._sum(t, "x", labels, order=1)
-
-    def D(self, t, labels=None):
-        return self._sum(t, "D", labels)
-
-    def _cs(self, s):
-        q = self.q
-        if q > 0:
-            rq = math.sqrt(q)
-            return np.cos(rq * s), np.sin(rq * s) / rq
-        if q < 0:
-            rq = math.sqrt(-q)
-            return np.cosh(rq * s), np.sinh(rq * s) / rq
-        return np.ones_like(s), s
-
-    def xh(self, t):
-        s = np.asarray(t, float) - self.t_f
-        c, sn = self._cs(s)
-        return np.exp(-self.sigma * s) * (self.a * c + self.b * sn)
-
-    def xhd(self, t):
-        s = np.asarray(t, float) - self.t_f
-        c, sn = self._cs(s)
-        return np.exp(-self.sigma * s) * ((self.b - self.sigma * self.a) * c - (self.sigma * self.b + self.q * self.a) * sn)
-
-    def x(self, t):
-        return self.xp(t) + self.xh(t)
-
-    def xd(self, t):
-        return self.xpd(t) + self.xhd(t)
-
-    # window integrals over [ta, t]
-    def _int_terms(self, ta, t, which, labels=None, moment=0):
-        ta = np.asarray(ta, float)
-        tau = np.asarray(t, float) - ta
-        out = np.zeros_like(tau)
-        for label, lam, coef, D in self.terms:
-            if labels is not None and label not in labels:
-                continue
-            amp = coef if which == "x" else D
-            if moment == 0:
-                out = out + amp * np.exp(lam * ta) * tau * _m1(lam * tau)
-            else:
-                out = out + amp * np.exp(lam * ta) * tau * tau * _m2(lam * tau)
-        return out
-
-    def int_x(self, ta, t):
-        """integral_ta^t x du (particular analytic; transient by the ODE: w^2 int x_h = -[x_h' + k x_h])."""
-        ih = -((self.xhd(t) - self.xhd(ta)) + self.k * (self.xh(t) - self.xh(ta))) / self.w2
-        return self._int_terms(ta, t, "x") + ih
-
-    def moment_x(self, ta, t):
-        """integral_ta^t (u - ta) x du."""
-        tau = np.asarray(t, float) - np.asarray(ta, float)
-        ih = -((self.xhd(t) - self.xhd(ta)) + self.k * (self.xh(t) - self.xh(ta))) / self.w2
-        mh = (-tau * (self.xhd(t) + self.k * self.xh(t)) + (self.xh(t) - self.xh(ta)) + self.k * ih) / self.w2
-        return self._int_terms(ta, t, "x", moment=1) + mh
-
-    def int_D(self, ta, t, labels=None):
-        return self._int_terms(ta, t, "D", labels)
-
-    # envelope of a transient whose shape is not trusted (see tolerance): decay slowed by (1 - w dt)
-    def envelope(self, s, A: float, B: float, dt: float, deriv: bool = False):
-        """Bound on |x_h(s)| (or |x_h'(s)|) for |a| <= A and |b| <= B with a conservative decay."""
-        s = np.maximum(np.asarray(s, float), 0.0)
-        w = math.sqrt(self.w2)
-        if self.q > 0:
-            slow, smax = self.sigma, np.minimum(s, 1.0 / math.sqrt(self.q))
-        elif self.q < 0:
-            beta = math.sqrt(-self.q)
-            slow, smax = self.sigma - beta, np.minimum(s, 1.0 / (2.0 * beta))
-        else:
-            slow, smax = self.sigma, s
-        decay = np.exp(-slow * max(0.0, 1.0 - w * dt) * s)
-        if not deriv:
-            return decay * (A + B * smax)
-        return decay * ((B + self.sigma * A) + (self.sigma * B + abs(self.q) * A) * smax)
-
-
 @dataclass(frozen=True)
 class _Model:
     """Everything the predictions need, in SI, derived once from a scenario."""
@@ -436,13 +304,14 @@ class _Model:
     t_a: float
     C: np.ndarray
     truth: tuple[float, float, float]
-    A: _Axis
-    B: _Axis
+    L: Loop
     eps_u: tuple  # ((lambda, amplitude), ...) of eps_U(t)
     dut_up_error: float  # Omega (sin L_dut - sin L)
     x0_coarse_sigma: tuple[float, float]
     x0_coarse_bound: tuple[float, float]
     scenario: Scenario = field(repr=False)
+    t_cycle_s: float = 0.1
+    """The DUT's publish cycle of its control rates (INS_DIAG), s."""
 
 
 def _sensor_terms(s: Scenario, C: np.ndarray, g: float, lat: float):
@@ -523,31 +392,30 @@ def _model(s: Scenario, *, t_shift: float = 0.0) -> _Model:
         q_v = s.imu.accel_weight_mps
         bnd0 = tuple(float(np.sum(np.abs(C[row]))) * q_v / (g * T_c) for row in (1, 0))
 
-    # first pass without the Omega sin L cross-coupling, then add it (error O((Omega/w)^2))
-    def terms_a(coup):
-        t = [(f"accel_{lab}", lam, v[1], 0.0) for lab, lam, v in sens["accel"]]
-        t += [(f"gyro_{lab}", lam, 0.0, -v[0]) for lab, lam, v in sens["gyro"]]
-        return t + coup
-
-    def terms_b(coup):
-        t = [(f"accel_{lab}", lam, v[0], 0.0) for lab, lam, v in sens["accel"]]
-        t += [(f"gyro_{lab}", lam, 0.0, v[1]) for lab, lam, v in sens["gyro"]]
-        t += [("earth_rate", 0.0, 0.0, OcL)]
-        return t + coup
-
-    kw = dict(k=k, k_b=k_b, G=G, t_f=t_f)
-    a1 = _Axis(terms_a([]), x0=phi_e0, **kw)
-    b1 = _Axis(terms_b([]), x0=-phi_n0, **kw)
-    # D_A gets + OsL phi_N = -OsL x_B ; D_B gets + OsL phi_E = + OsL x_A  (particular parts)
-    coup_a = [("coupling", lam, 0.0, -OsL * coef) for _, lam, coef, _ in b1.terms]
-    coup_b = [("coupling", lam, 0.0, OsL * coef) for _, lam, coef, _ in a1.terms]
-    A = _Axis(terms_a(coup_a), x0=phi_e0, **kw)
-    B = _Axis(terms_b(coup_b), x0=-phi_n0, **kw)
+    # both axes in one complex system, the Omega sin L cross-coupling included exactly
+    # (bench/oracle_loop.py): B = b_N + i b_E, D = (-eps_E) + i (eps_N [+ Omega cos L])
+    terms = [(f"accel_{lab}", lam, complex(v[1], v[0]), 0j) for lab, lam, v in sens["accel"]]
+    terms += [(f"gyro_{lab}", lam, 0j, complex(-v[0], v[1])) for lab, lam, v in sens["gyro"]]
+    terms += [("earth_rate", 0.0, 0j, complex(0.0, OcL))]
+    zeta = s.alignment.damping
+    # w^2 - k^2/4 = w_c^2 (G/g_dut - zeta^2), written so that it is exactly 0 at zeta = 1, G = g_dut
+    q_real = w_c ** 2 * ((G - g_dut) / g_dut + (1.0 - zeta) * (1.0 + zeta))
+    L = Loop(terms, k=k, k_b=k_b, G=G, Os=OsL, t_f=t_f, z0=complex(phi_e0, -phi_n0), q_real=q_real)
     eps_u = tuple((lam, v[2]) for _, lam, v in sens["gyro"])
     return _Model(lat=lat, lat_dut=lat_dut, g=g, G=G, rate_hz=s.imu.rate_hz, dt=1.0 / s.imu.rate_hz, k=k, k_b=k_b,
-                  w2=k_b * G, t_f=t_f, t_a=t_a, C=C, truth=truth, A=A, B=B, eps_u=eps_u,
+                  w2=k_b * G, t_f=t_f, t_a=t_a, C=C, truth=truth, L=L, eps_u=eps_u,
                   dut_up_error=OMEGA_IE * (math.sin(lat_dut) - math.sin(lat)), x0_coarse_sigma=sig0,
-                  x0_coarse_bound=bnd0, scenario=s)
+                  x0_coarse_bound=bnd0, scenario=s, t_cycle_s=_diag_cycle_s(s))
+
+
+def _diag_cycle_s(s: Scenario) -> float:
+    """The cycle time of the DUT's diagnostic output (control rates) in the scenario's contract."""
+    try:
+        import dbc
+
+        return dbc.load(s.imu.layout).stream_messages("ins_diag")[0].cycle_time_ms / 1000.0
+    except Exception:  # a contract without the stream: the shipped cycle (docs/architecture.md)
+        return 0.1
 
 
 def _tilt_errors(m: _Model, phi_e, phi_n):
@@ -600,78 +468,154 @@ class Prediction:
     components: dict[str, np.ndarray] = field(default_factory=dict)
     """First-order contributions (they sum to the prediction to first order), e.g.
     ``heading_inst.north_accel_rate``, ``heading_avg.azimuth_drift``, ``roll.standing_tilt``."""
+    heading_point_err_rad: np.ndarray | None = None
+    """The instantaneous heading from point values of the control rates (``heading_inst_err_rad``
+    is what the DUT publishes: from its cycle means once it averages, docs/theory.md section 3)."""
+
+
+def _cycle_start(m: _Model, t: np.ndarray) -> np.ndarray:
+    """Start of the DUT's publish cycle that ends at t (the control rates' cycle means): the
+    previous INS_DIAG publication on the sample grid (the first sample with k dt >= j T), not
+    before fine start (the cycle sums restart there)."""
+    dt, T = m.dt, m.t_cycle_s
+    n = np.round(np.asarray(t, float) * m.rate_hz)
+    kp = lambda j: np.ceil((j * T - 1e-9) / dt - 1e-9)  # noqa: E731 - publication sample of multiple j
+    j = np.floor(n * dt / T + 1e-9)
+    start = np.where(kp(j) >= n, kp(j - 1.0), kp(j))
+    return np.maximum(start, round(m.t_f * m.rate_hz)) * dt
+
+
+def _drift(m: _Model, ta, te):
+    """alpha(t) - mean alpha over [ta, te] (te > ta): (1/tau) int (u - ta) alpha'(u) du."""
+    OcL = OMEGA_IE * math.cos(m.lat)
+    ta = np.broadcast_to(np.asarray(ta, float), np.shape(te))
+    tau = te - ta
+    mom_eps_u = np.zeros_like(tau)
+    for lam, amp in m.eps_u:
+        mom_eps_u = mom_eps_u + amp * np.exp(lam * ta) * tau ** 2 * _m2(lam * tau)
+    return (m.dut_up_error * tau ** 2 / 2.0 + OcL * m.L.moment_z(ta, te).real - mom_eps_u) / tau
 
 
 def _core(m: _Model, t: np.ndarray, with_components: bool = False) -> dict[str, Any]:
-    A, B = m.A, m.B
-    OcL = OMEGA_IE * math.cos(m.lat)
+    L = m.L
     on = t >= m.t_f - 1e-12
     te = np.where(on, t, m.t_f)
-    xa, xad, xb, xbd = A.x(te), A.xd(te), B.x(te), B.xd(te)
-    phi_e, phi_n = xa, -xb
-    w_e = xad - A.D(te)
-    w_n = B.D(te) - xbd
+    z = L.z(te)
+    phi_e, phi_n = z.real, -z.imag
+    w_e, w_n = L.rates(te)
     roll, pitch, dh = _tilt_errors(m, phi_e, phi_n)
-    h_inst = wrap_pi(dh - np.arctan2(w_e, w_n))
+    h_point = wrap_pi(dh - np.arctan2(w_e, w_n))
     avg = te > m.t_a + 0.5 * m.dt
     tau = np.where(avg, te - m.t_a, 1.0)
-    ta = np.full_like(te, m.t_a)
-    mean_we = (A.x(np.where(avg, te, m.t_a)) - A.x(ta)) / tau - A.int_D(ta, np.where(avg, te, m.t_a)) / tau
-    mean_wn = B.int_D(ta, np.where(avg, te, m.t_a)) / tau - (B.x(np.where(avg, te, m.t_a)) - B.x(ta)) / tau
-    te_avg = np.where(avg, te, m.t_a)
-    mom_eps_u = np.zeros_like(te)
-    for lam, amp in m.eps_u:
-        mom_eps_u = mom_eps_u + amp * np.exp(lam * m.t_a) * (te_avg - m.t_a) ** 2 * _m2(lam * (te_avg - m.t_a))
-    drift = (m.dut_up_error * tau ** 2 / 2.0 + OcL * A.moment_x(ta, te_avg) - mom_eps_u) / tau
-    drift = np.where(avg, drift, 0.0)
+    te_avg = np.where(avg, te, m.t_a + 1.0)
+    mean_we, mean_wn = L.mean_rates(np.full_like(te, m.t_a), te_avg)
+    drift = np.where(avg, _drift(m, m.t_a, te_avg), 0.0)
     h_avg = wrap_pi(dh - np.arctan2(mean_we, mean_wn) + drift)
+    # the instantaneous heading as the DUT publishes it once it averages: the control rates'
+    # means over its publish cycle (dut_shim: take_cycle_mean), plus the azimuth change in it
+    tc0 = _cycle_start(m, te)
+    cyc = avg & (te - tc0 > 0.5 * m.dt)
+    te_c = np.where(cyc, te, tc0 + m.dt)
+    cwe, cwn = L.mean_rates(tc0, te_c)
+    h_cyc = wrap_pi(dh - np.arctan2(cwe, cwn) + np.where(cyc, _drift(m, tc0, te_c), 0.0))
+    h_inst = np.where(cyc, h_cyc, h_point)
     nan = np.nan
     out = {
-        "on": on, "avg": avg & on,
+        "on": on, "avg": avg & on, "cyc": cyc & on, "t_cycle0": tc0,
         "roll": np.where(on, roll, nan), "pitch": np.where(on, pitch, nan),
-        "heading_inst": np.where(on, h_inst, nan),
+        "heading_inst": np.where(on, h_inst, nan), "heading_point": np.where(on, h_point, nan),
         "heading_avg": np.where(avg & on, h_avg, nan),
         "phi_e": np.where(on, phi_e, nan), "phi_n": np.where(on, phi_n, nan),
         "w_e": np.where(on, w_e, nan), "w_n": np.where(on, w_n, nan),
-        "v_e": np.where(on, (B.D(te) - xbd) / m.k_b, nan), "v_n": np.where(on, (A.D(te) - xad) / m.k_b, nan),
+        "v_e": np.where(on, w_n / m.k_b, nan), "v_n": np.where(on, -w_e / m.k_b, nan),
         "dh_tilt": dh, "drift": drift, "tau": tau,
     }
     out["heading"] = np.where(avg & on, h_avg, out["heading_inst"])
     if with_components:
-        out["components"] = _components(m, te, on, avg & on, tau, drift, dh)
+        out["components"] = _components(m, te, on, avg & on, tau, drift, dh, cyc & on, tc0)
     return out
 
 
-def _labels(axis: _Axis, prefix: str) -> set[str]:
-    return {lab for lab, *_ in axis.terms if lab.startswith(prefix)}
+def _labels(loop: Loop, prefix: str) -> set[str]:
+    return {lab for lab, *_ in loop.terms if lab.startswith(prefix)}
 
 
-def _components(m, te, on, avg, tau, drift, dh) -> dict[str, np.ndarray]:
-    """First-order contributions by source (n-frame tilts and heading parts)."""
-    A, B = m.A, m.B
+def _components(m, te, on, avg, tau, drift, dh, cyc=None, tc0=None) -> dict[str, np.ndarray]:
+    """First-order contributions by source (n-frame tilts and heading parts).
+
+    ``heading_point.*`` are the point values of the control rates, ``heading_inst.*`` what the DUT
+    publishes (the cycle means once it averages), ``heading_avg.*`` the means over [t_a, t].
+    ``tan_lat_tilt`` is the cross-coupling ``Omega sin L x_B`` in w_E (the particular part; the
+    transient's share is in ``transient``).
+    """
+    L = m.L
     OcL = OMEGA_IE * math.cos(m.lat)
+    Os = L.Os
     J = _jacobian(m)
     nan = np.nan
     comp: dict[str, np.ndarray] = {}
-    groups = {"accel": "accel_", "gyro": "gyro_", "earth_rate": "earth_rate", "coupling": "coupling"}
+    groups = {"accel": "accel_", "gyro": "gyro_", "earth_rate": "earth_rate"}
+    keys = {"accel": "north_accel_rate", "gyro": "east_gyro", "earth_rate": "earth_rate"}
+    if cyc is None:
+        cyc = np.zeros(te.shape, bool)
+        tc0 = te - 1.0
     ta = np.full_like(te, m.t_a)
-    te_avg = np.where(avg, te, m.t_a)
+    te_avg = np.where(avg, te, m.t_a + 1.0)
+    te_c = np.where(cyc, te, tc0 + m.dt)
+    tau_c = te_c - tc0
+
+    def win_we0(labels, t0, t1, span):
+        """mean over [t0, t1] of the labelled uncoupled particular part of w_E."""
+        c = (L.zp0(t1, labels) - L.zp0(t0, labels)) - L.int_D(t0, t1, labels)
+        return c.real / span
+
+    def win_wep(t0, t1, span):
+        """mean over [t0, t1] of the whole (coupled) particular part of w_E."""
+        c = (L.zp(t1) - L.zp(t0)) - 1j * Os * L.int_z(t0, t1, transient=False) - L.int_D(t0, t1)
+        return c.real / span
+
+    sums = {"pe": 0.0, "pn": 0.0, "point": 0.0, "inst": 0.0, "avg": 0.0}
     for name, pre in groups.items():
-        la, lb = _labels(A, pre), _labels(B, pre)
-        pe, pn = A.xp(te, la), -B.xp(te, lb)
+        lab = _labels(L, pre)
+        zpg = L.zp0(te, lab)
+        pe, pn = zpg.real, -zpg.imag
         for ang, row in (("roll", 0), ("pitch", 1)):
             comp[f"{ang}.{'standing_tilt' if name == 'earth_rate' else name}"] = np.where(on, J[row, 0] * pe + J[row, 1] * pn, nan)
-        we = A.xpd(te, la) - A.D(te, la)
-        key = {"accel": "north_accel_rate", "gyro": "east_gyro", "earth_rate": "earth_rate",
-               "coupling": "tan_lat_tilt"}[name]
-        comp[f"heading_inst.{key}"] = np.where(on, -we / OcL + J[2, 0] * pe + J[2, 1] * pn, nan)
-        mwe = (A.xp(te_avg, la) - A.xp(ta, la) - A.int_D(ta, te_avg, la)) / tau
-        comp[f"heading_avg.{key}"] = np.where(avg, -mwe / OcL + J[2, 0] * pe + J[2, 1] * pn, nan)
-    he, hn = A.xh(te), -B.xh(te)
+        tilt_h = J[2, 0] * pe + J[2, 1] * pn
+        we = (L.zp0(te, lab, order=1) - L.D(te, lab)).real
+        wi = np.where(cyc, win_we0(lab, tc0, te_c, tau_c), we)
+        wa = win_we0(lab, ta, te_avg, tau)
+        comp[f"heading_point.{keys[name]}"] = np.where(on, -we / OcL + tilt_h, nan)
+        comp[f"heading_inst.{keys[name]}"] = np.where(on, -wi / OcL + tilt_h, nan)
+        comp[f"heading_avg.{keys[name]}"] = np.where(avg, -wa / OcL + tilt_h, nan)
+        for key, v in (("pe", pe), ("pn", pn), ("point", we), ("inst", wi), ("avg", wa)):
+            sums[key] = sums[key] + v
+    # what the Omega sin L cross-coupling adds to the particular solution (the coupled solution
+    # minus the sum of the uncoupled parts): mostly tan L phi_N in the heading
+    zp = L.zp(te)
+    pe, pn = zp.real - sums["pe"], -zp.imag - sums["pn"]
+    for ang, row in (("roll", 0), ("pitch", 1)):
+        comp[f"{ang}.coupling"] = np.where(on, J[row, 0] * pe + J[row, 1] * pn, nan)
+    tilt_h = J[2, 0] * pe + J[2, 1] * pn
+    we = (L.zpd(te) - L.D(te)).real + Os * zp.imag
+    wi = np.where(cyc, win_wep(tc0, te_c, tau_c), we)
+    wa = win_wep(ta, te_avg, tau)
+    comp["heading_point.tan_lat_tilt"] = np.where(on, -(we - sums["point"]) / OcL + tilt_h, nan)
+    comp["heading_inst.tan_lat_tilt"] = np.where(on, -(wi - sums["inst"]) / OcL + tilt_h, nan)
+    comp["heading_avg.tan_lat_tilt"] = np.where(avg, -(wa - sums["avg"]) / OcL + tilt_h, nan)
+    zh = L.zh(te)
+    he, hn = zh.real, -zh.imag
+    tilt_h = J[2, 0] * he + J[2, 1] * hn
     for ang, row in (("roll", 0), ("pitch", 1)):
         comp[f"{ang}.transient"] = np.where(on, J[row, 0] * he + J[row, 1] * hn, nan)
-    comp["heading_inst.transient"] = np.where(on, -A.xhd(te) / OcL + J[2, 0] * he + J[2, 1] * hn, nan)
-    comp["heading_avg.transient"] = np.where(avg, -(A.xh(te_avg) - A.xh(ta)) / (tau * OcL) + J[2, 0] * he + J[2, 1] * hn, nan)
+    point = -(L.zhd(te).real + Os * zh.imag) / OcL + tilt_h
+
+    def win_h(t0, t1, span):
+        return ((L.zh(t1) - L.zh(t0)).real + Os * L.int_zh(t0, t1).imag) / span
+
+    comp["heading_point.transient"] = np.where(on, point, nan)
+    comp["heading_inst.transient"] = np.where(cyc, -win_h(tc0, te_c, tau_c) / OcL + tilt_h, np.where(on, point, nan))
+    comp["heading_avg.transient"] = np.where(avg, -win_h(ta, te_avg, tau) / OcL + tilt_h, nan)
     comp["heading_avg.azimuth_drift"] = np.where(avg, drift, nan)
     return comp
 
@@ -686,7 +630,7 @@ def predict(scenario: Scenario | str, t_s) -> Prediction:
                       heading_inst_err_rad=o["heading_inst"], heading_avg_err_rad=o["heading_avg"], averaged=o["avg"],
                       phi_e_rad=o["phi_e"], phi_n_rad=o["phi_n"], ctrl_rate_e_radps=o["w_e"], ctrl_rate_n_radps=o["w_n"],
                       vel_e_mps=o["v_e"], vel_n_mps=o["v_n"], t_fine_start_s=m.t_f, t_avg_start_s=m.t_a,
-                      components=o["components"])
+                      components=o["components"], heading_point_err_rad=o["heading_point"])
 
 
 def quasi_static(scenario: Scenario | str, t_s) -> dict[str, np.ndarray]:
@@ -699,7 +643,8 @@ def quasi_static(scenario: Scenario | str, t_s) -> dict[str, np.ndarray]:
     t = np.atleast_1d(np.asarray(t_s, float)).ravel()
     m = _model(s, t_shift=float(np.min(t)) - _sample_times(s)[2] - 1.0)  # fine start before every t
     comp = _components(m, t, np.ones(t.shape, bool), np.zeros(t.shape, bool), np.ones_like(t), np.zeros_like(t), 0.0)
-    out = {k: v for k, v in comp.items() if not k.startswith("heading_avg") and not k.endswith("transient")}
+    out = {k: v for k, v in comp.items()
+           if not k.startswith(("heading_avg", "heading_point")) and not k.endswith("transient")}
     return {k.replace("heading_inst.", "heading."): v for k, v in out.items()}
 
 
@@ -879,7 +824,7 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
         # bounds turn into tilt and control-rate bounds. Below Nyquist the steady response
         # |H(j w_j)| a_j is smaller; the loop's response to the sinusoid's start decays with the
         # loop, so the steady bound plus the L1 bound times the transient's decay is also valid.
-        decay = np.exp(-m.A.sigma * max(0.0, 1.0 - wdt) * sfin)
+        decay = np.exp(-m.L.slow_rate() * max(0.0, 1.0 - wdt) * sfin)
         vib_tilt = {0: np.zeros_like(t), 1: np.zeros_like(t)}   # phi_N (E accel), phi_E (N accel)
         vib_rate = np.zeros_like(t)                              # w_E (N accel)
         for j in range(3):
@@ -933,12 +878,21 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
     #    state plus the coarse alignment's random (3 sigma) and quantisation parts
     trans = {}
     env = {}
-    for name, ax, idx in (("A", m.A, 0), ("B", m.B, 1)):
+    L = m.L
+    amp = {}
+    for name, a0, d0, idx in (("A", L.a.real, L.zd0.real, 0), ("B", L.a.imag, L.zd0.imag, 1)):
         dx0 = CONFIDENCE_SIGMA * m.x0_coarse_sigma[idx] + m.x0_coarse_bound[idx]
-        Aa = abs(ax.a) + dx0
-        Bb = abs(ax.xd0) + ax.sigma * Aa
-        env[name] = (ax.envelope(sfin, Aa, Bb, m.dt), ax.envelope(sfin, Aa, Bb, m.dt, deriv=True),
-                     ax.envelope(np.full_like(sfin, m.t_a - m.t_f), Aa, Bb, m.dt))
+        amp[name] = (abs(a0) + dx0, abs(d0))
+    # the Omega sin L coupling feeds each axis' transient into the other as a gyro-like input:
+    # at most ||(s + k)/P||_1 Os sup|x_h,other| (sup of an envelope A + B s e^(-slow s) <= A + B/slow)
+    slow = L.slow_rate()
+    for name, other in (("A", "B"), ("B", "A")):
+        Ao, Do = amp[other]
+        Aa, Da = amp[name]
+        env_amp = Aa + norms["drift_tilt"] * L.Os * (Ao + (Do + L.sigma * Ao) / slow)
+        Bb = Da + L.sigma * env_amp
+        env[name] = (L.envelope(sfin, env_amp, Bb, m.dt), L.envelope(sfin, env_amp, Bb, m.dt, deriv=True),
+                     L.envelope(np.full_like(sfin, m.t_a - m.t_f), env_amp, Bb, m.dt))
     eA, eAd, eAa = env["A"]
     eB, eBd, eBa = env["B"]
     trans["roll"] = abs(J[0, 0]) * eA + abs(J[0, 1]) * eB

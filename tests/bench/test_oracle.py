@@ -177,13 +177,13 @@ def test_paper_heading_equation_matches_the_model(form):
     tan_term = math.tan(L_PAPER) * -(k / w ** 2) * OMEGA_IE * math.cos(L_PAPER)
     # neglected by the paper's linear form: w_N's departure from Omega cos L (Omega sin L phi_E,
     # relative 2e-5 of 1.7 mrad = 4e-8) and atan2's cubic term (gamma^3/3 < 2e-9)
-    assert np.allclose(p.heading_inst_err_rad, -d_omega_u + tan_term, rtol=0, atol=6e-8)
+    assert np.allclose(p.heading_point_err_rad, -d_omega_u + tan_term, rtol=0, atol=6e-8)
     # eq (23)'s gyro term: an East gyro warm-up enters as -dw_E (1 - k_b g e^(-t/T)/den)/(Omega cos L)
     sg = override(PAPER, {"imu.accel.warmup_ug": 0.0, "imu.gyro.warmup_dph": [0.01, 0.0, 0.0], "imu.gyro.warmup_form": form})
     pg = oracle.predict(sg, t)
     dg = oracle.paper_heading_error(t, da_n_v=0.0, dw_e_v=0.01 * DEG / 3600, T_i=300.0, T_j=300.0, k=k, k_b=k_b, g=g,
                                     lat_rad=L_PAPER, form=form)
-    assert np.allclose(pg.heading_inst_err_rad, -dg + tan_term, rtol=0, atol=6e-8)
+    assert np.allclose(pg.heading_point_err_rad, -dg + tan_term, rtol=0, atol=6e-8)
 
 
 def test_rise_form_flips_the_heading_and_grows_the_level_errors():
@@ -206,7 +206,7 @@ def test_rise_form_flips_the_heading_and_grows_the_level_errors():
         w_n = OcL + sign * rate
         # left out: Omega sin L phi_E in w_N (1.3e-9 rad/s: 3e-8 rad of heading) and the
         # transient (exp(-zeta w 5 s) = 5e-20)
-        assert np.allclose(pr.heading_inst_err_rad, -np.arctan2(w_e, w_n), rtol=0, atol=6e-8)
+        assert np.allclose(pr.heading_point_err_rad, -np.arctan2(w_e, w_n), rtol=0, atol=6e-8)
     assert np.all(np.diff(rise.pitch_err_rad) > 0) and np.all(np.diff(decay.pitch_err_rad) < 0)
     assert np.all(np.sign(decay.roll_err_rad) == -np.sign(decay.pitch_err_rad))  # opposite signs (paper Fig. 6, 7)
 
@@ -230,7 +230,7 @@ def test_window_average_equals_numerical_integration_of_the_instantaneous_model(
     p_grid = oracle.predict(s, grid)
     p_q = oracle.predict(s, tq)
     for key in ("north_accel_rate", "east_gyro", "tan_lat_tilt", "transient"):
-        inst = p_grid.components[f"heading_inst.{key}"]
+        inst = p_grid.components[f"heading_point.{key}"]
         cum = np.concatenate([[0.0], np.cumsum(0.5 * (inst[1:] + inst[:-1]) * np.diff(grid))])
         num_mean = cum[[20000, 100000, 200000]] / (tq - t_a)
         # trapezoid error <= h^2/12 max|f''| tau / tau; the transient part has |f''| ~ (zeta w)^2 x
@@ -248,7 +248,7 @@ def test_window_average_equals_numerical_integration_of_the_instantaneous_model(
     # drift. With gamma = w_E/w_N: mean(w_E/w_N) - mean(w_E)/mean(w_N) is (to first order) the
     # window covariance of gamma and w_N/mean(w_N), bounded by (range gamma / 2) (range r / 2);
     # plus atan2's cubic term |gamma|^3 < 2e-8 (after the first 10 s, where the transient is gone)
-    h = p_grid.heading_inst_err_rad
+    h = p_grid.heading_point_err_rad
     r = p_grid.ctrl_rate_n_radps / (OMEGA_IE * math.cos(L_PAPER))
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (h[1:] + h[:-1]) * np.diff(grid))])
     for j, iq in enumerate((20000, 100000, 200000)):
@@ -266,7 +266,8 @@ def test_components_sum_to_the_prediction_to_first_order():
     t = np.array([10.0, 50.0, 100.0])
     p = oracle.predict(s, t)
     c = p.components
-    inst = sum(v for k, v in c.items() if k.startswith("heading_inst."))
+    inst = sum(v for k, v in c.items() if k.startswith("heading_point."))
+    cyc = sum(v for k, v in c.items() if k.startswith("heading_inst."))
     avg = sum(v for k, v in c.items() if k.startswith("heading_avg."))
     pitch = sum(v for k, v in c.items() if k.startswith("pitch."))
     # first order: the components divide w_E by Omega cos L, the prediction takes atan2(w_E, w_N);
@@ -276,7 +277,13 @@ def test_components_sum_to_the_prediction_to_first_order():
     OcL = OMEGA_IE * math.cos(L_PAPER)
     assert 30 * UG / (9.7988 * 300.0) / OcL < 1.8e-3
     r_inst = np.abs(p.ctrl_rate_n_radps / OcL - 1)
-    assert np.all(np.abs(inst - p.heading_inst_err_rad) <= np.abs(p.heading_inst_err_rad) * r_inst + 1e-8)
+    assert np.all(np.abs(inst - p.heading_point_err_rad) <= np.abs(p.heading_point_err_rad) * r_inst + 1e-8)
+    # the published instantaneous heading takes the cycle means of the rates: the same bound with
+    # w_N's mean over the 0.1 s cycle (within 1e-6 relative of its point value: the warm-up moves
+    # w_N by < 1.8e-3 relative per T = 300 s) and the azimuth change in the cycle (the entered
+    # latitude's Omega (sin L_dut - sin L) T/2 = 7e-8 rad, and Omega cos L phi_E T/2 < 1e-9)
+    drift_c = abs(OMEGA_IE * (math.sin(35.0 * DEG) - math.sin(L_PAPER))) * 0.1 / 2
+    assert np.all(np.abs(cyc - p.heading_inst_err_rad) <= np.abs(p.heading_inst_err_rad) * (r_inst + 1e-6) + drift_c + 1e-8)
     for j, tj in enumerate(t):
         win = oracle.predict(s, np.linspace(s.t_avg_start_s + 0.01, tj, 4000)).ctrl_rate_n_radps
         r_avg = np.abs(win / OcL - 1).max()
