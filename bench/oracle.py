@@ -32,6 +32,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from bench.oracle_loop import Loop, m1 as _m1, m2 as _m2
+from bench.oracle_terms import second_order as _second_order
 from bench.scenario import Scenario, load_scenario
 
 # ------------------------------------------------------------------------------ constants
@@ -906,11 +907,10 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
     phi_mag = np.abs(np.nan_to_num(o["phi_e"])) + np.abs(np.nan_to_num(o["phi_n"])) + eA + eB
     phi_a = _core(m, np.full(1, m.t_a))
     phi_mag_a = float(np.abs(np.nan_to_num(phi_a["phi_e"][0])) + np.abs(np.nan_to_num(phi_a["phi_n"][0]))) + eAa + eBa
-    h_in = np.abs(np.nan_to_num(o["heading_inst"]))
-    h_av = np.abs(np.nan_to_num(o["heading_avg"]))
-    sec = {"roll": phi_mag ** 2, "pitch": phi_mag ** 2,
-           "heading_inst": (1.0 + abs(tanL)) * (phi_mag + h_in) ** 2,
-           "heading_avg": (1.0 + abs(tanL)) * (np.maximum(phi_mag, phi_mag_a) + h_av) ** 2}
+    w_n_rel = np.abs(np.nan_to_num(o["w_n"]) / OcL - 1.0)
+    sec = _second_order(phi_mag=phi_mag, phi_mag_a=phi_mag_a, tan_lat=tanL, h_inst=np.nan_to_num(o["heading_point"]),
+                        h_inst_a=float(np.nan_to_num(phi_a["heading_point"][0])),
+                        h_avg=np.nan_to_num(o["heading_avg"]), drift=np.nan_to_num(o["drift"]), w_n_rel=w_n_rel)
     put("second_order", sec)
     # 8. timing: the DUT's sample grid against ours (fine start and t each within one sample)
     tim = {o_: np.zeros_like(t) for o_ in _OUTPUTS}
