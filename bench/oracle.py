@@ -497,7 +497,7 @@ def _drift(m: _Model, ta, te):
     return (m.dut_up_error * tau ** 2 / 2.0 + OcL * m.L.moment_z(ta, te).real - mom_eps_u) / tau
 
 
-def _core(m: _Model, t: np.ndarray, with_components: bool = False) -> dict[str, Any]:
+def _core(m: _Model, t: np.ndarray, with_components: bool = False, cycle_shift: float = 0.0) -> dict[str, Any]:
     L = m.L
     on = t >= m.t_f - 1e-12
     te = np.where(on, t, m.t_f)
@@ -514,7 +514,7 @@ def _core(m: _Model, t: np.ndarray, with_components: bool = False) -> dict[str, 
     h_avg = wrap_pi(dh - np.arctan2(mean_we, mean_wn) + drift)
     # the instantaneous heading as the DUT publishes it once it averages: the control rates'
     # means over its publish cycle (dut_shim: take_cycle_mean), plus the azimuth change in it
-    tc0 = _cycle_start(m, te)
+    tc0 = _cycle_start(m, te - cycle_shift) + cycle_shift  # a time shift moves the whole cycle
     cyc = avg & (te - tc0 > 0.5 * m.dt)
     te_c = np.where(cyc, te, tc0 + m.dt)
     cwe, cwn = L.mean_rates(tc0, te_c)
@@ -916,7 +916,7 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
     tim = {o_: np.zeros_like(t) for o_ in _OUTPUTS}
     for shift_model, shift_t in ((m.dt, 0.0), (-m.dt, 0.0), (0.0, m.dt), (0.0, -m.dt)):
         mm = _model(s, t_shift=shift_model) if shift_model else m
-        oo = _core(mm, t + shift_t)
+        oo = _core(mm, t + shift_t, cycle_shift=shift_t)
         for o_, key in (("roll", "roll"), ("pitch", "pitch"), ("heading_inst", "heading_inst"), ("heading_avg", "heading_avg")):
             diff = np.abs(np.nan_to_num(wrap_pi(oo[key] - o[key]) if key.startswith("heading") else oo[key] - o[key]))
             tim[o_] = np.maximum(tim[o_], diff)

@@ -1,0 +1,124 @@
+"""The oracle over the envelope the bench supports (issue 12): damping 0.3-3 (overdamped and
+exactly critical loops), corner 0.002-10 Hz, latitude up to the schema's limit; its predictions
+against independent references (an RK4 integration of the loop ODE written here, the DUT's own
+algorithm fed with exact increments in tests/bench/dut_reference.py, in-process bench runs).
+
+Every tolerance is derived next to its assertion."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bench import oracle, runner
+from bench.oracle import DEG, OMEGA_IE, UG, gravity_mps2
+from bench.report import read_timeline
+from bench.scenario import load_scenario, override
+from tests.bench.dut_reference import rk4_loop, simulate_dut
+
+PAPER = load_scenario("paper-fig6-8")
+FINE = load_scenario("paper-fine")
+LAT_LIMIT = 88.99  # the scenario schema's |latitude| < 89 (bench/scenario.py), as close as it allows
+
+
+def _loop_of(s):
+    """The loop ODE's constants from the scenario, derived here (physics brief section 3), not
+    from the oracle: w = 2 pi f_c, k = 2 zeta w, k_b = w^2 / g, Os = Omega sin L."""
+    lat = s.site.latitude_deg * DEG
+    g = gravity_mps2(lat, s.site.height_m)
+    w = 2 * math.pi * s.alignment.corner_hz
+    return dict(k=2 * s.alignment.damping * w, k_b=w * w / g, G=g, Os=OMEGA_IE * math.sin(lat)), lat, g
+
+
+def _rk4_paper_like(s, t_out, h_s):
+    """RK4 of the loop for the paper's inputs: decaying 30 ug warm-up on b_E and b_N (level,
+    zero heading), Earth rate Omega cos L into the B axis, zero initial tilt (given attitude)."""
+    c, lat, g = _loop_of(s)
+    a = s.imu.accel
+    bE, bN = a.warmup_ug[0] * UG, a.warmup_ug[1] * UG
+    T = a.warmup_tau_s
+    OcL = OMEGA_IE * math.cos(lat)
+    B = lambda t: complex(bN, bE) * math.exp(-t / T)  # noqa: E731  b_N + i b_E
+    D = lambda t: complex(0.0, OcL)  # noqa: E731  Earth rate into the B axis
+    return rk4_loop(**c, t_f=s.t_fine_start_s, z0=0j, B=B, D=D, t_out_s=t_out, h_s=h_s), OcL
+
+
+# ------------------------------------------------------------------ overdamped loops (item 2)
+
+
+@pytest.mark.parametrize("zeta", [1.01, 1.05, 1.1, 1.2])
+def test_overdamped_loop_is_finite_and_matches_an_rk4_integration(zeta):
+    # issue 12 item 2: at 2 Hz the old e^(-sigma s) cosh(beta s) overflowed to 0 x inf and NaN began
+    # at 398, 176, 123, 85 s for these dampings: run to 500 s so every one of them is crossed
+    s = override(PAPER, {"alignment.damping": zeta, "alignment.settle_s": None, "alignment.fine_s": 500.0})
+    t = np.concatenate([np.linspace(s.t_fine_start_s + 0.01, 2.0, 40), np.linspace(2.0, s.t_end_s, 200)])
+    p = oracle.predict(s, t)
+    tol = oracle.tolerance(s, t)
+    for v in (p.roll_err_rad, p.pitch_err_rad, p.heading_inst_err_rad, tol.roll_rad, tol.pitch_rad, tol.heading_inst_rad):
+        assert np.all(np.isfinite(v))
+    late = t > s.t_avg_start_s + 0.01
+    assert np.all(np.isfinite(p.heading_avg_err_rad[late])) and np.all(np.isfinite(tol.heading_rad[late]))
+    # against RK4 over the first 3 s (the transient; h = 1e-4 s, w h = 1.3e-3: RK4's global error
+    # ~ (w h)^4 ~ 3e-12 relative of the 3e-5 rad tilt, 1e-16 rad) and at 3 checkpoints late
+    tq = np.array([0.05, 0.3, 1.0, 3.0])
+    (z, w_e, w_n), OcL = _rk4_paper_like(s, tq, 1e-4)
+    pq = oracle.predict(s, tq)
+    # tilts: float round-off of 3e4 RK4 steps on 3e-5 rad (~1e-16 each) plus RK4 truncation: 1e-12
+    assert np.allclose(pq.phi_e_rad, z.real, rtol=0, atol=1e-12)
+    assert np.allclose(pq.phi_n_rad, -z.imag, rtol=0, atol=1e-12)
+    # control rates ~ 1e-7 rad/s from differences of states: same relative accuracy, 1e-14 rad/s
+    assert np.allclose(pq.ctrl_rate_e_radps, w_e, rtol=0, atol=1e-14)
+    assert np.allclose(pq.ctrl_rate_n_radps, w_n, rtol=0, atol=1e-14)
+
+
+def test_overdamped_late_times_match_rk4():
+    # zeta = 1.2 beyond 85 s (where the old forms gave NaN): RK4 with h = 1e-3 s over 100 s,
+    # w h = 0.0126, global error ~ (w h)^4 T w ~ 2e-5 relative... of the transient, which is gone;
+    # the forced response is smooth (1/T = 3e-3 1/s): far below 1e-12 rad
+    s = override(PAPER, {"alignment.damping": 1.2, "alignment.settle_s": None})
+    tq = np.array([90.0, 100.0])
+    (z, w_e, w_n), OcL = _rk4_paper_like(s, tq, 1e-3)
+    pq = oracle.predict(s, tq)
+    assert np.allclose(pq.phi_e_rad, z.real, rtol=0, atol=1e-12)
+    assert np.allclose(pq.ctrl_rate_e_radps, w_e, rtol=0, atol=1e-14)
+
+
+def test_critical_damping_is_continuous():
+    # zeta = 1 exactly (the double root, evaluated by the series form) between 1 -+ 1e-9: the
+    # solution is analytic in zeta, so the value at 1 is the mean of its neighbours up to the
+    # second difference f'' (1e-9)^2 (~1e-18 for f'' ~ 1) plus float round-off of the heading
+    # (eps x 0.78 rad ~ 2e-16); a wrong critical form would leave a jump of its own error
+    t = np.array([0.01, 0.1, 0.5, 2.0, 50.0])
+    ps = [oracle.predict(override(PAPER, {"alignment.damping": z, "alignment.settle_s": 1.0}), t) for z in (1 - 1e-9, 1.0, 1 + 1e-9)]
+    for a in ("phi_e_rad", "phi_n_rad", "heading_err_rad", "ctrl_rate_e_radps"):
+        v0, v1, v2 = (getattr(p, a) for p in ps)
+        assert np.all(np.isfinite(v1))
+        assert np.all(np.abs(v0 + v2 - 2 * v1) <= 1e-14 + 8 * np.finfo(float).eps * np.abs(v1)), a
+
+
+# -------------------------------------------------- cycle-mean instantaneous heading (item 8)
+
+
+@pytest.mark.parametrize("tau_s", [1.0, 2.0])
+def test_short_warmup_cycle_mean_heading_passes_a_noiseless_run(tmp_path, tau_s):
+    # issue 12 item 8: the DUT builds the instantaneous heading from 0.1 s cycle means of its
+    # control rates; for a warm-up e^(-t/tau) the mean over T exceeds the point value by
+    # (e^(T/tau) - 1)/(T/tau) - 1 = 5.2 % (tau = 1 s) and 2.5 % (2 s). The old point prediction
+    # put 16 of 68 settled rows outside the band at tau = 1 s (a correct DUT failed).
+    bias = (math.exp(0.1 / tau_s) - 1) / (0.1 / tau_s) - 1
+    assert 0.024 < bias < 0.053
+    s = override(FINE, {"imu.accel.warmup_tau_s": tau_s, "alignment.fine_s": 8.0, "imu.accel.warmup_ug": [3.0, 3.0, 0.0]})
+    out = tmp_path / "run"
+    result = runner.run(s, runner.RunOptions(out_dir=out, plot=False))
+    assert result["verdict"] == "pass", result["reasons"]
+    tl = read_timeline(out / "timeline.csv")
+    sel = tl["t_s"] > s.t_avg_start_s + 0.05
+    p = oracle.predict(s, tl["t_s"][sel])
+    tol = oracle.tolerance(s, tl["t_s"][sel])
+    dev = np.abs(tl["heading_inst_err_rad"][sel] - p.heading_inst_err_rad)
+    assert np.all(dev <= tol.heading_inst_rad)
+    # the effect is resolved, not merely covered: the settled rows' deviation stays below the
+    # cycle-mean bias itself (bias x |heading|) plus the quantisation bound of the rates' mean
+    # (paper-fine's counts: the oracle's quantisation term, a hard bound)
+    q = oracle.tolerance(s, tl["t_s"][sel]).terms["heading_inst"]["quantisation"]
+    assert np.all(dev <= 0.5 * bias * np.abs(p.heading_inst_err_rad) + q)
