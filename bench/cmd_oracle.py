@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 
 NAME = "oracle"
 HELP = "print the oracle's predicted errors and derived tolerances for a scenario (nothing is run)"
@@ -53,14 +54,30 @@ def run(args) -> int:
     t = np.array(times, float)
     p = oracle.predict(s, t)
     tol = oracle.tolerance(s, t)
+    from bench import oracle_validity
+
+    mde = oracle.minimum_detectable(s, t, tol.confidence_sigma)
+    eff = oracle.effect(s, t)
+    # the scenario as loaded: does its band swallow its own effect at the end, is the model valid there
+    t_end = [s.t_end_s]
+    warn = oracle_validity.swallow_warning(s, t_end, tol.confidence_sigma)
+    invalid = oracle.validity(s, sorted(set(times) | {s.t_end_s}))
+    if warn:
+        print(warn, file=sys.stderr)
+    for r in invalid:
+        print(f"warning: {s.name}: the model is out of its validity: {r}", file=sys.stderr)
     if args.json:
         doc = {"scenario": s.name, "t_fine_start_s": p.t_fine_start_s, "t_avg_start_s": p.t_avg_start_s,
-               "t_end_s": s.t_end_s, "confidence_sigma": tol.confidence_sigma, "rows": []}
+               "t_end_s": s.t_end_s, "confidence_sigma": tol.confidence_sigma, "validity": list(invalid),
+               "band_swallows_effect": warn is not None, "rows": []}
         for i, ti in enumerate(t):
             row = {"t_s": float(ti), "averaged": bool(p.averaged[i])}
             for a in ("roll", "pitch", "heading", "heading_inst"):
                 row[f"pred_{a}_err_rad"] = _num(getattr(p, f"{a}_err_rad")[i])
                 row[f"tol_{a}_rad"] = _num(getattr(tol, f"{a}_rad")[i])
+            for a in ("roll", "pitch", "heading"):
+                row[f"min_detectable_{a}_rad"] = _num(mde[a][i])
+                row[f"effect_{a}_rad"] = _num(eff[a][i])
             if args.terms:
                 row["terms"] = {o: {n: _num(v[i]) for n, v in tol.terms[o].items()} for o in tol.terms}
             doc["rows"].append(row)
@@ -76,6 +93,12 @@ def run(args) -> int:
         print(f"{ti:9.2f} {kind:>8s} {_pm(p.roll_err_rad[i], tol.roll_rad[i], 1e6):>20s} "
               f"{_pm(p.pitch_err_rad[i], tol.pitch_rad[i], 1e6):>20s} {_pm(p.heading_err_rad[i], tol.heading_rad[i], 1e3):>20s} "
               f"{_pm(p.heading_inst_err_rad[i], tol.heading_inst_rad[i], 1e3):>22s}")
+    print(f"sensitivity ({tol.confidence_sigma:g} sigma): minimum detectable error (the band's half-width) next to "
+          f"the predicted effect |error| it tests")
+    print(f"{'t [s]':>9s} {'roll [urad]':>24s} {'pitch [urad]':>24s} {'heading [mrad]':>24s}")
+    for i, ti in enumerate(t):
+        cells = [_sens(mde[a][i], eff[a][i], 1e3 if a == "heading" else 1e6) for a in ("roll", "pitch", "heading")]
+        print(f"{ti:9.2f} " + " ".join(f"{c:>24s}" for c in cells))
     if args.terms:
         for i, ti in enumerate(t):
             print(f"tolerance terms at t = {ti:.2f} s (urad for roll/pitch, mrad for heading; sigma_* are 1 sigma):")
@@ -89,6 +112,12 @@ def run(args) -> int:
 def _num(v) -> float | None:
     v = float(v)
     return v if math.isfinite(v) else None
+
+
+def _sens(mde: float, eff: float, scale: float) -> str:
+    if not (math.isfinite(mde) and math.isfinite(eff)):
+        return "n/a"
+    return f"{mde * scale:.4g} vs {abs(eff) * scale:.4g}"
 
 
 def _pm(v: float, w: float, scale: float) -> str:

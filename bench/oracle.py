@@ -1172,3 +1172,28 @@ def plot_paper_prediction(path, scenario: Scenario | str = "paper-fig6-8", measu
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+# ------------------------------------------------------ sensitivity and validity (issue 12)
+
+
+def minimum_detectable(scenario: Scenario | str, t_s, k_sigma: float = 3.0) -> dict[str, np.ndarray]:
+    """The band's half-width per published angle (``roll``, ``pitch``, ``heading``): what an error
+    must exceed to be seen; see bench/oracle_validity.py."""
+    from bench import oracle_validity
+
+    return oracle_validity.minimum_detectable(scenario, t_s, k_sigma)
+
+
+def effect(scenario: Scenario | str, t_s) -> dict[str, np.ndarray]:
+    """The predicted effect the scenario tests: the predicted error per published angle (signed)."""
+    from bench import oracle_validity
+
+    return oracle_validity.effect(scenario, t_s)
+
+
+def validity(scenario: Scenario | str, t_s) -> tuple[str, ...]:
+    """One-line reasons the model is out of its validity at ``t_s``; empty when it is valid."""
+    from bench import oracle_validity
+
+    return oracle_validity.validity(scenario, t_s)
