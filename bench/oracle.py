@@ -25,6 +25,7 @@ with the window means of the rates plus the computed frame's azimuth drift durin
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -744,16 +745,20 @@ def _noise_sigmas(m: _Model, s: Scenario, tau: np.ndarray, J: np.ndarray, wdt: f
 
 def _loop_norms(m: _Model) -> dict[str, float]:
     """L1 norms of the loop's impulse responses used by the bounded (worst-case) terms."""
-    k, k_b, w2 = m.k, m.k_b, m.w2
+    return dict(_loop_norms_of(m.k, m.k_b, m.w2))
+
+
+@functools.lru_cache(maxsize=256)
+def _loop_norms_of(k: float, k_b: float, w2: float) -> tuple:
     P = np.array([1.0, k, w2])
-    return {
+    return tuple({
         "lp": _l1_norm(np.array([0.0, w2]), P),            # w^2 / P: gyro angle error -> tilt (low-pass part)
         "gyro_rate": _l1_norm(np.array([w2, 0.0]), P),     # w^2 s / P: gyro angle error -> control rate
         "accel_tilt": _l1_norm(np.array([k_b, 0.0]), P),   # k_b s / P: velocity error -> tilt
         "accel_rate": k_b * (1.0 + _l1_norm(np.array([k, w2]), P)),  # k_b s^2 / P: velocity error -> rate
         "drift_tilt": _l1_norm(np.array([1.0, k]), P),     # (s + k) / P: gyro drift -> tilt
         "drift_rate": _l1_norm(np.array([0.0, w2]), P),    # w^2 / P: gyro drift -> control rate
-    }
+    }.items())
 
 
 def _bounded_angle_error(m, norms, theta_e, theta_n, theta_u, vel_e, vel_n, tau, J, tanL, OcL, wdt):
@@ -890,7 +895,7 @@ def tolerance(scenario: Scenario | str, t_s) -> Tolerance:
     for name, other in (("A", "B"), ("B", "A")):
         Ao, Do = amp[other]
         Aa, Da = amp[name]
-        env_amp = Aa + norms["drift_tilt"] * L.Os * (Ao + (Do + L.sigma * Ao) / slow)
+        env_amp = Aa + norms["drift_tilt"] * abs(L.Os) * (Ao + (Do + L.sigma * Ao) / slow)
         Bb = Da + L.sigma * env_amp
         env[name] = (L.envelope(sfin, env_amp, Bb, m.dt), L.envelope(sfin, env_amp, Bb, m.dt, deriv=True),
                      L.envelope(np.full_like(sfin, m.t_a - m.t_f), env_amp, Bb, m.dt))

@@ -122,3 +122,77 @@ def test_short_warmup_cycle_mean_heading_passes_a_noiseless_run(tmp_path, tau_s)
     # (paper-fine's counts: the oracle's quantisation term, a hard bound)
     q = oracle.tolerance(s, tl["t_s"][sel]).terms["heading_inst"]["quantisation"]
     assert np.all(dev <= 0.5 * bias * np.abs(p.heading_inst_err_rad) + q)
+
+
+# ------------------------------------------------------------------ the envelope grid (item 6)
+
+DAMPINGS = (0.3, 0.7, 1.0, 1.5, 2.0, 3.0)
+CORNERS_HZ = (0.002, 0.1, 2.0, 10.0)
+LATITUDES = (0.0, 36.0, -36.0, 60.0, -60.0, 85.0, -85.0, LAT_LIMIT, -LAT_LIMIT)
+
+
+def _grid_scenario(zeta, f_c, lat):
+    """paper-fig6-8 with the loop and site changed; the IMU rate is the lowest of 100, 500, 1000 Hz
+    that keeps the DUT's discrete loop stable (scenario.py: 2 pi f_c / rate <= 0.5 and
+    2 zeta w_c / rate <= 0.8); settle_s at most half the fine phase (the default 10 / (zeta w_c)
+    exceeds it for the slowest loops, which then do not settle: see validity)."""
+    w = 2 * math.pi * f_c
+    rate = next(r for r in (100, 500, 1000) if w / r <= 0.5 and 2 * zeta * w / r <= 0.8)
+    settle = min(10.0 / (zeta * w), 150.0)
+    return override(PAPER, {"alignment.damping": zeta, "alignment.corner_hz": f_c, "alignment.settle_s": settle,
+                            "imu.rate_hz": rate, "site.latitude_deg": lat, "alignment.fine_s": 300.0})
+
+
+@pytest.mark.parametrize("f_c", CORNERS_HZ)
+@pytest.mark.parametrize("zeta", DAMPINGS)
+def test_envelope_grid_predictions_are_finite(zeta, f_c):
+    for lat in LATITUDES:
+        s = _grid_scenario(zeta, f_c, lat)
+        t = np.concatenate([np.linspace(s.t_fine_start_s, s.t_fine_start_s + 1.0, 5), np.linspace(1.0, s.t_end_s, 12)])
+        p = oracle.predict(s, t)
+        tol = oracle.tolerance(s, t)
+        for name in ("roll_err_rad", "pitch_err_rad", "heading_inst_err_rad", "phi_e_rad", "ctrl_rate_e_radps"):
+            assert np.all(np.isfinite(getattr(p, name))), (zeta, f_c, lat, name)
+        for name in ("roll_rad", "pitch_rad", "heading_inst_rad"):
+            assert np.all(np.isfinite(getattr(tol, name))), (zeta, f_c, lat, name)
+        late = p.averaged
+        assert np.all(np.isfinite(p.heading_err_rad[late])) and np.all(np.isfinite(tol.heading_rad[late]))
+        # the sensitivity: every band half-width finite and positive (a band is a sum of
+        # non-negative terms), computed here from the terms as the verdict does
+        for o in ("roll", "pitch", "heading_inst"):
+            assert all(np.all(v >= 0) for v in tol.terms[o].values()), (zeta, f_c, lat, o)
+    s = _grid_scenario(zeta, f_c, LAT_LIMIT)
+    assert isinstance(oracle.validity(s, [s.t_end_s]), tuple)
+    mde = oracle.minimum_detectable(s, [s.t_end_s])
+    assert all(np.isfinite(mde[a][0]) and mde[a][0] > 0 for a in ("roll", "pitch", "heading"))
+
+
+# corners of the grid against RK4 of the coupled loop ODE (the Omega sin L coupling included):
+# step h with |lambda_max| h <= 0.01, so RK4's global error (T |lambda|)(h |lambda|)^4 / 120 is
+# below 1e-9 relative for T |lambda_slow| <= 20; the check spans 20 slow time constants or 300 s
+RK4_CELLS = [(0.3, 0.002, 85.0), (3.0, 0.002, -60.0), (0.3, 10.0, LAT_LIMIT), (3.0, 10.0, 36.0),
+             (1.0, 2.0, -85.0), (1.5, 0.1, 60.0), (2.0, 0.1, 0.0)]
+
+
+@pytest.mark.parametrize("zeta,f_c,lat", RK4_CELLS)
+def test_envelope_corners_match_rk4(zeta, f_c, lat):
+    s = _grid_scenario(zeta, f_c, lat)
+    c, _, _ = _loop_of(s)
+    w = 2 * math.pi * f_c
+    lam_max = zeta * w + w * math.sqrt(max(zeta * zeta - 1.0, 0.0)) + w
+    lam_slow = w / (zeta + math.sqrt(max(zeta * zeta - 1.0, 0.0))) if zeta >= 1 else zeta * w
+    span = min(300.0, 20.0 / lam_slow)
+    h = min(0.01 / lam_max, span / 200.0)
+    tq = s.t_fine_start_s + span * np.array([0.05, 0.3, 1.0])
+    tq = np.round(tq / h) * h
+    (z, w_e, w_n), OcL = _rk4_paper_like(s, tq, h)
+    p = oracle.predict(s, tq)
+    scale = np.max(np.abs(z))
+    # 1e-9 relative (RK4, above) plus float round-off of the steps (n eps |z|, n <= 2e5: 4e-11)
+    assert np.allclose(p.phi_e_rad, z.real, rtol=0, atol=2e-9 * scale), (p.phi_e_rad, z.real)
+    assert np.allclose(p.phi_n_rad, -z.imag, rtol=0, atol=2e-9 * scale)
+    # the heading's control rate: w_E ~ (z' terms); the same relative accuracy on its scale,
+    # Omega cos L (w_N) and the rates' own size
+    rs = max(np.max(np.abs(w_e)), OcL)
+    assert np.allclose(p.ctrl_rate_e_radps, w_e, rtol=0, atol=2e-9 * rs)
+    assert np.allclose(p.ctrl_rate_n_radps, w_n, rtol=0, atol=2e-9 * rs)
