@@ -13,16 +13,18 @@ same roll and pitch). What is left:
   horizontal part below ``|phi|^2 Omega cos L`` and the vertical rate enters the horizontal at
   third order, ``|phi|^3 Omega sin L / 6``. Into the heading (divided by ``Omega cos L``) and the
   level: at most ``(1 + |tan L|) |phi|^2``; the level ``|phi|^2``;
-- the averaged heading takes atan2 of the mean of vectors that turn with c's azimuth inside the
-  window: the angle of a mean of vectors ``m e^(i theta)`` is their m-weighted mean angle up to
-  ``delta^3 / 6`` (delta: the spread of theta); the weighting against the plain mean the model
-  takes is ``cov(m, theta) / mean m <= (range m / (2 mean m)) (range theta / 2)``, with
-  ``range m / mean m <= 2 (|heading| + |w_N / (Omega cos L) - 1|)`` and the azimuth's range over
-  the window at most twice the drift term (it is the window mean of a monotone alpha to first
-  order, ``|alpha(t) - mean alpha| >= range / 2`` fails only for non-monotone alpha, where the
-  bound doubles: we take 4 |drift|); the spread of theta is that range plus the range of the
-  instantaneous heading over the window, ``|h(t) - h(t_a)|`` for a monotone history (the settled
-  warm-up and gyro terms are exponentials), widened by ``2 |h(t) - h_avg(t)|``.
+- the averaged heading: the DUT averages the rates in c, ``R_alpha(u) w(u)`` with c's azimuth
+  ``alpha(u) = mean alpha + delta(u)`` turning inside the window, while the model averages ``w`` in
+  n and adds ``alpha(t) - mean alpha`` (the drift term). Expanding ``R_delta w = w + delta J w -
+  (delta^2 / 2) w + O(delta^3)``: the angle of the mean moves by ``mean(delta m cos(theta - mean
+  theta)) / mean m``, the covariance of delta with the rates' magnitude m (mean delta = 0):
+  at most ``(range m / (2 mean m)) (range delta / 2)``, with ``range m / mean m <= 2 (|heading|
+  + |w_N / (Omega cos L) - 1|)``; the ``delta^2`` term is along w except for its product with the
+  spread of theta, ``<= range(delta)^2 (range delta + range theta) / 2``, which also covers the
+  cubic term. The azimuth's range over the window is at most 4 |drift| (twice the monotone
+  alpha's ``2 |alpha(t) - mean alpha|``, for non-monotone histories); the spread of theta
+  (the heading in n) is ``|h(t) - h(t_a)| + |h(t) - h_avg(t)|`` (exact for a monotone history,
+  widened for the rest).
 """
 
 from __future__ import annotations
@@ -45,8 +47,9 @@ def second_order(*, phi_mag, phi_mag_a, tan_lat: float, h_inst, h_inst_a, h_avg,
     h_av = np.asarray(h_avg, float)
     d = np.abs(np.asarray(drift, float))
     rng_alpha = 4.0 * d
-    spread = rng_alpha + np.abs(h_in - h_inst_a) + 2.0 * np.abs(h_in - h_av)
+    theta = np.abs(h_in - h_inst_a) + np.abs(h_in - h_av)
     weighting = (np.abs(h_av) + np.abs(w_n_rel)) * rng_alpha / 2.0
+    turning = rng_alpha ** 2 * (rng_alpha + theta) / 2.0
     return {"roll": phi ** 2, "pitch": phi ** 2,
             "heading_inst": tl * phi ** 2,
-            "heading_avg": tl * phi_w ** 2 + weighting + spread ** 3 / 6.0}
+            "heading_avg": tl * phi_w ** 2 + weighting + turning}

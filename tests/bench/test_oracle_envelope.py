@@ -6,6 +6,7 @@ algorithm fed with exact increments in tests/bench/dut_reference.py, in-process 
 Every tolerance is derived next to its assertion."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +197,96 @@ def test_envelope_corners_match_rk4(zeta, f_c, lat):
     rs = max(np.max(np.abs(w_e)), OcL)
     assert np.allclose(p.ctrl_rate_e_radps, w_e, rtol=0, atol=2e-9 * rs)
     assert np.allclose(p.ctrl_rate_n_radps, w_n, rtol=0, atol=2e-9 * rs)
+
+
+# ------------------------------------------------------------------- near the pole (item 3)
+
+
+@pytest.mark.parametrize("lat", [85.0, -85.0, LAT_LIMIT])
+def test_near_the_pole_the_dut_sits_in_a_band_that_is_computed_not_bounded(lat):
+    # issue 12 item 3: the old second-order bound (1 + |tan L|)(|phi| + |h|)^2 made the band at
+    # 85 deg 2.5 mrad (paper-fine, 60 s) where the error is known to the urad; now only the truly
+    # neglected terms are bounded. The DUT's own algorithm on exact increments (no quantisation,
+    # no noise) must sit inside the band at every checked time, and the band at 60 s must be
+    # below 1 % of the predicted effect (old: 18 % at 85 deg, 360 % at the schema limit)
+    s = override(FINE, {"site.latitude_deg": lat, "alignment.fine_s": 60.0})
+    t = np.array([3.0, 10.0, 30.0, 60.0])
+    ref = simulate_dut(s, t)
+    p, tol = oracle.predict(s, t), oracle.tolerance(s, t)
+    assert np.all(np.abs(wrap(ref["heading"] - p.heading_err_rad)) <= tol.heading_rad)
+    assert np.all(np.abs(wrap(ref["heading_cycle"] - p.heading_inst_err_rad)) <= tol.heading_inst_rad)
+    assert np.all(np.abs(ref["roll"] - p.roll_err_rad) <= tol.roll_rad)
+    assert np.all(np.abs(ref["pitch"] - p.pitch_err_rad) <= tol.pitch_rad)
+    assert tol.heading_rad[-1] < 0.01 * abs(p.heading_err_rad[-1])
+    # so a DUT 2 mrad off (the issue's case) is far outside: the band at 60 s is below 0.1 mrad
+    assert tol.heading_rad[-1] < 0.1e-3
+    assert oracle.validity(s, t) == ()
+
+
+def wrap(a):
+    return oracle.wrap_pi(a)
+
+
+# ------------------------------------------------------------ unsettled slow loops (item 4)
+
+
+def test_slow_unsettled_loop_is_predicted_exactly_and_flagged():
+    # issue 12 item 4: a 0.002 Hz loop averaged from 30 s: the old oracle's heading was 105 % off
+    # (it left out the Omega sin L coupling of the start-up transient: tan L times the 6.6 mrad
+    # standing-tilt transient) and its 12 mrad band still covered the DUT: PASS, no warning.
+    s = override(PAPER, {"alignment.corner_hz": 0.002, "alignment.settle_s": 30.0})
+    t = np.array([60.0, s.t_end_s])
+    ref = simulate_dut(s, t)
+    p = oracle.predict(s, t)
+    # the DUT's discrete loop differs from the continuous model in its poles by O(w dt) = 1.3e-4
+    # relative; over w s = 3.8 rad of loop time its transient (~20 mrad in the heading) moves by
+    # at most ~ w dt w s 20 mrad = 10 urad: 1 % of the 1.6 mrad effect, 2 % allowed
+    assert np.all(np.abs(ref["heading"] - p.heading_err_rad) <= 0.02 * np.abs(ref["heading"]))
+    assert np.all(np.abs(ref["roll"] - p.roll_err_rad) <= 0.02 * np.abs(ref["roll"]))
+    reasons = oracle.validity(s, [s.t_end_s])
+    assert any(r.startswith("heading: the loop has not settled by t = 300.00 s") for r in reasons), reasons
+    # and the band says it cannot discriminate: wider than the effect
+    mde = oracle.minimum_detectable(s, [s.t_end_s])
+    assert mde["heading"][0] > abs(oracle.effect(s, [s.t_end_s])["heading"][0])
+
+
+def test_validity_is_empty_for_the_shipped_paper_case_and_names_the_small_angle_limit():
+    assert oracle.validity(PAPER, [30.0, PAPER.t_end_s]) == ()
+    # a given attitude 2 deg off at 85 deg: (1 + tan 85) 0.035 rad = 0.43 > 0.05 at fine start
+    s = override(PAPER, {"site.latitude_deg": 85.0, "alignment.initial_roll_deg": 2.0})
+    reasons = oracle.validity(s, [0.0, 1.0, s.t_end_s])
+    assert any(r.startswith("tilt: (1 + |tan L|) |phi|") for r in reasons), reasons
+
+
+def test_minimum_detectable_is_the_band_from_the_terms():
+    # the contract the verdict uses: bounded terms summed, random ones as sigma_* standard
+    # deviations, band = sum(bounded) + k sigma; navgrade has both kinds
+    s = load_scenario("navgrade")
+    t = np.array([100.0, s.t_end_s])
+    tol = oracle.tolerance(s, t)
+    for o in ("roll", "pitch", "heading_inst", "heading_avg"):
+        sig = [v for n, v in tol.terms[o].items() if n.startswith("sigma_")]
+        assert np.allclose(np.sqrt(sum(v ** 2 for v in sig)), tol.sigma[o], rtol=1e-12, atol=0)
+    mde = oracle.minimum_detectable(s, t, k_sigma=3.0)
+    assert np.allclose(mde["roll"], tol.roll_rad, rtol=1e-12, atol=0)
+    assert np.allclose(mde["heading"], tol.heading_rad, rtol=1e-12, atol=0)
+    m1 = oracle.minimum_detectable(s, t, k_sigma=1.0)
+    assert np.allclose(mde["roll"] - m1["roll"], 2.0 * tol.sigma["roll"], rtol=1e-9, atol=0)
+
+
+def test_cli_prints_the_sensitivity_and_warns_when_the_band_swallows_the_effect(tmp_path, capsys):
+    from bench import cli
+
+    assert cli.main(["oracle", "paper-fig6-8", "--at", "300"]) == 0
+    out = capsys.readouterr()
+    assert "minimum detectable" in out.out and out.err == ""
+    row = [ln for ln in out.out.splitlines() if ln.strip().startswith("300.00") and " vs " in ln]
+    mde = oracle.minimum_detectable(PAPER, [300.0])["heading"][0]
+    assert row and f"{mde * 1e3:.4g} vs {abs(oracle.effect(PAPER, [300.0])['heading'][0]) * 1e3:.4g}" in row[0]
+    text = (Path(oracle.__file__).parent / "scenarios" / "paper-fig6-8.toml").read_text()
+    slow = tmp_path / "slow.toml"
+    slow.write_text(text.replace("corner_hz = 2.0 ", "corner_hz = 0.002 ").replace("settle_s = 1.2 ", "settle_s = 30.0 "))
+    assert cli.main(["oracle", str(slow), "--at", "300"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert any("swallows the predicted effect" in ln for ln in err), err
+    assert any("has not settled" in ln for ln in err), err
