@@ -290,3 +290,22 @@ def test_cli_prints_the_sensitivity_and_warns_when_the_band_swallows_the_effect(
     err = capsys.readouterr().err.splitlines()
     assert any("swallows the predicted effect" in ln for ln in err), err
     assert any("has not settled" in ln for ln in err), err
+
+
+# cells of the envelope against the DUT's own (nonlinear, discrete) algorithm on exact
+# increments: no quantisation and no noise there, so the band must cover the difference
+DUT_CELLS = [(3.0, 0.1, 60.0), (0.3, 2.0, -85.0), (1.0, 10.0, 36.0), (2.0, 2.0, LAT_LIMIT)]
+
+
+@pytest.mark.parametrize("zeta,f_c,lat", DUT_CELLS)
+def test_envelope_cells_against_the_dut_algorithm(zeta, f_c, lat):
+    s = _grid_scenario(zeta, f_c, lat)
+    s = override(s, {"imu.gyro_weight_arcsec": 1e-4, "imu.accel_weight_mps": 1e-10, "alignment.fine_s": 40.0,
+                     "alignment.settle_s": min(s.alignment.settle_s, 20.0)})
+    t = np.array([s.t_avg_start_s + 1.0, s.t_avg_start_s + 5.0, s.t_end_s])
+    ref = simulate_dut(s, t)
+    p, tol = oracle.predict(s, t), oracle.tolerance(s, t)
+    assert np.all(np.abs(wrap(ref["heading"] - p.heading_err_rad)) <= tol.heading_rad), (ref["heading"], p.heading_err_rad, tol.heading_rad)
+    assert np.all(np.abs(ref["roll"] - p.roll_err_rad) <= tol.roll_rad)
+    assert np.all(np.abs(ref["pitch"] - p.pitch_err_rad) <= tol.pitch_rad)
+    assert np.all(np.abs(wrap(ref["heading_cycle"] - p.heading_inst_err_rad)) <= tol.heading_inst_rad)
