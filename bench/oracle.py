@@ -14,13 +14,17 @@ The model, per horizontal axis (x = phi_E with v_N; x = -phi_N with v_E), is the
 ``x' = -k_b v + D``, ``v' = G x - k v + B`` with the accelerometer input B (``b_N``, ``b_E``), the
 gyro-like input D (``-eps_E + Omega sin L phi_N`` and ``Omega cos L + eps_N + Omega sin L
 phi_E``), ``G = g + b_U`` and the DUT's ``k = 2 zeta w_c``, ``k_b = w_c^2 / g_dut``. Inputs are
-constants and exponentials (warm-up), so the solution is exact: particular terms ``H(lambda)
-e^(lambda t)`` (the loop lag is in H) plus the homogeneous transient from the initial state at
-fine start (v = 0, tilt = given minus truth, or the coarse alignment's tilt). The control rates
-are ``w_E = x_A' - D_A``, ``w_N = D_B - x_B'``; the DUT's heading error is
-``dh_tilt - atan2(w_E, w_N)`` (instantaneous) or, averaged from fine start + settle_s, the same
+constants and exponentials (warm-up), so the solution is exact (bench/oracle_loop.py: both axes as
+one complex system, the Omega sin L coupling included, in forms finite for every damping):
+particular terms ``H(lambda) e^(lambda t)`` (the loop lag is in H) plus the homogeneous transient
+from the initial state at fine start (v = 0, tilt = given minus truth, or the coarse alignment's
+tilt). The control rates are ``w_E = x_A' - D_A``, ``w_N = D_B - x_B'``; the DUT's heading error is
+``dh_tilt - atan2(w_E, w_N)`` (instantaneous; once the DUT averages, from the means of the rates
+over its publish cycle, as it publishes them) or, averaged from fine start + settle_s, the same
 with the window means of the rates plus the computed frame's azimuth drift during the window
 ``alpha(t) - mean(alpha)``, ``alpha' = Omega (sin L_dut - sin L) + Omega cos L phi_E - eps_U``.
+Sensitivity and validity (``minimum_detectable``, ``effect``, ``validity``): bench/oracle_validity.py;
+the bound on what the model neglects: bench/oracle_terms.py.
 """
 
 from __future__ import annotations

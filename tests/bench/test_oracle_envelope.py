@@ -73,12 +73,14 @@ def test_overdamped_loop_is_finite_and_matches_an_rk4_integration(zeta):
 
 
 def test_overdamped_late_times_match_rk4():
-    # zeta = 1.2 beyond 85 s (where the old forms gave NaN): RK4 with h = 1e-3 s over 100 s,
-    # w h = 0.0126, global error ~ (w h)^4 T w ~ 2e-5 relative... of the transient, which is gone;
-    # the forced response is smooth (1/T = 3e-3 1/s): far below 1e-12 rad
+    # zeta = 1.2 beyond 85 s (where the old forms gave NaN): RK4 with h = 2.5e-3 s over 100 s.
+    # The fast root is (1.2 + 0.66) w = 23 1/s, h |lambda| = 0.06 (stable; per-step error
+    # (h lambda)^5 / 120 = 6e-9 of what excites it); by 90 s the start-up transient is e^(-90 w/1.86)
+    # = 0 and what excites the loop is the slow warm-up (1/T = 3e-3 1/s), whose forced response
+    # RK4 follows to (h/T)^4 ~ 1e-19 relative: far below 1e-12 rad
     s = override(PAPER, {"alignment.damping": 1.2, "alignment.settle_s": None})
     tq = np.array([90.0, 100.0])
-    (z, w_e, w_n), OcL = _rk4_paper_like(s, tq, 1e-3)
+    (z, w_e, w_n), OcL = _rk4_paper_like(s, tq, 2.5e-3)
     pq = oracle.predict(s, tq)
     assert np.allclose(pq.phi_e_rad, z.real, rtol=0, atol=1e-12)
     assert np.allclose(pq.ctrl_rate_e_radps, w_e, rtol=0, atol=1e-14)
