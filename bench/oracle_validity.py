@@ -29,10 +29,6 @@ def _scenario(s) -> Scenario:
     return load_scenario(s) if isinstance(s, str) else s
 
 
-def _published(tol: oracle.Tolerance, output: str) -> str:
-    return output
-
-
 def band_parts(tol: oracle.Tolerance, pred: oracle.Prediction) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per published angle (bounded sum, sigma), the heading switching from the instantaneous to
     the averaged output where the DUT averages."""
