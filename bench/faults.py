@@ -443,7 +443,9 @@ class Corrupt(_PerFrame):
         crc_bits = set(range(crc0 * 8, crc0 * 8 + spec.e2e.profile.crc_bits))
         allowed = [b for b in range(len(f.data) * 8) if b not in crc_bits]
         if self.params.get("bit") is not None:
-            flips = [self.params["bit"] % (len(f.data) * 8)]
+            if self.params["bit"] >= len(f.data) * 8 or self.params["bit"] in crc_bits:
+                return None  # a frame shortened by an earlier fault: the bit is not there (never wrapped)
+            flips = [self.params["bit"]]
         else:
             n = min(self.params["bits"], len(allowed))
             flips = sorted(int(allowed[i]) for i in self.rng.choice(len(allowed), size=n, replace=False))
@@ -759,14 +761,21 @@ def parse_fault(index: int, raw: Any, contract: dbc.Contract, rate_hz: float,
         duration_s = Param("float", lo=0.0, lo_open=True).check(f"{pre}.duration_s", raw["duration_s"])
     elif cls.DURATION == "required":
         raise ScenarioError(f"{pre}.duration_s: missing (a {kind} fault needs its duration, s)")
+    if "count" in raw and "duration_s" in raw:
+        raise ScenarioError(f"{pre}: give count or duration_s, not both (count = {raw['count']!r}, "
+                            f"duration_s = {raw['duration_s']!r})")
     if "count" in raw:
         if cls.COUNT == "forbidden":
             raise ScenarioError(f"{pre}.count: not used by a {kind} fault; remove count")
         count = Param("int", lo=1).check(f"{pre}.count", raw["count"])
     if "target" in raw:
         if not cls.TARGETS_ALLOWED:
-            raise ScenarioError(f"{pre}.target: a {kind} fault has no target (it adds frames to the bus)")
-        target = _check_target(f"{pre}.target", raw["target"], contract)
+            if raw["target"] not in ("all", cls.DEFAULT_TARGET):  # "all": the whole bus, which is what it acts on
+                raise ScenarioError(f"{pre}.target: a {kind} fault adds frames to the whole bus; leave target out or "
+                                    f"give 'all', got {raw['target']!r}")
+            target = cls.DEFAULT_TARGET
+        else:
+            target = _check_target(f"{pre}.target", raw["target"], contract)
     else:
         target = cls.DEFAULT_TARGET
     if kind == "restart" and target != "all":
@@ -792,6 +801,8 @@ def _check_kind(pre: str, kind: str, p: dict, target: str, contract: dbc.Contrac
     elif kind == "jitter":
         if p.get("max_s") is None:
             raise ScenarioError(f"{pre}.max_s: missing (the largest random hold time, s)")
+    elif kind == "corrupt":
+        _check_corrupt(pre, p, target, contract)
     elif kind == "corrupt_valid_crc":
         if p.get("signal") is None:
             raise ScenarioError(f"{pre}.signal: missing (the payload signal to change)")
@@ -838,6 +849,27 @@ def _check_kind(pre: str, kind: str, p: dict, target: str, contract: dbc.Contrac
             raise ScenarioError(f"{pre}.length_bytes: {p['length_bytes']} is not a CAN FD length")
         if not p["fd"] and p["length_bytes"] > 8:
             raise ScenarioError(f"{pre}.length_bytes: a classical CAN frame has at most 8 bytes, got {p['length_bytes']}")
+
+
+def _check_corrupt(pre: str, p: dict, target: str, contract: dbc.Contract) -> None:
+    """``bit`` inside every target payload and outside its E2E CRC (position from the DBC); ``bits``
+    no more than the bits outside the CRC."""
+    for m in target_messages(contract, target):
+        s = contract.spec(m)
+        e = s.e2e
+        crc_lo, crc_hi = e.crc_byte * 8, e.crc_byte * 8 + e.profile.crc_bits - 1
+        n_bits = s.length * 8
+        bit = p.get("bit")
+        if bit is not None:
+            if bit >= n_bits:
+                raise ScenarioError(f"{pre}.bit must be < {n_bits} ({m} has {s.length} data bytes in "
+                                    f"{contract.path.name}), got {bit}")
+            if crc_lo <= bit <= crc_hi:
+                raise ScenarioError(f"{pre}.bit: bit {bit} is in {m}'s E2E CRC (bits {crc_lo}..{crc_hi}, "
+                                    f"{contract.path.name}); a corrupt flip lands outside the CRC")
+        elif p["bits"] > n_bits - e.profile.crc_bits:
+            raise ScenarioError(f"{pre}.bits must be <= {n_bits - e.profile.crc_bits} (the bits of {m} outside its "
+                                f"E2E CRC), got {p['bits']}")
 
 
 def fault_rng(seed: int, index: int) -> np.random.Generator:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from bench import scenario_checks
 from bench.errors import ScenarioError
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -514,6 +515,7 @@ def _build(data: Mapping[str, Any], name: str | None, source: Path | None) -> Sc
               temperature=temperature,
               disturbance=Disturbance(**imu_v["disturbance"]) if imu_v["disturbance"] is not None else None,
               dither=Dither(**imu_v["dither"]) if imu_v["dither"] is not None else None)
+    scenario_checks.check_rate(imu.rate_hz, imu.layout)
     if imu.disturbance is not None:
         for i, (a, f) in enumerate(zip(imu.disturbance.sway_rph_amplitude_deg, imu.disturbance.sway_rph_frequency_hz)):
             if a > 0.0 and f > imu.rate_hz / 8.0:
@@ -564,9 +566,12 @@ def _build(data: Mapping[str, Any], name: str | None, source: Path | None) -> Sc
     sc_name = v["name"] if v["name"] is not None else name
     if not sc_name:
         raise ScenarioError("name: missing (no file stem to default to); give name = \"...\"")
-    return Scenario(name=sc_name, site=site, truth=truth, imu=imu, alignment=alignment, run=run,
-                    faults=_faults(data.get("faults")), description=v["description"], source=source,
-                    raw=types.MappingProxyType(copy.deepcopy(dict(data))))
+    scenario_checks.check_name(sc_name, from_stem=v["name"] is None)
+    sc = Scenario(name=sc_name, site=site, truth=truth, imu=imu, alignment=alignment, run=run,
+                  faults=_faults(data.get("faults")), description=v["description"], source=source,
+                  raw=types.MappingProxyType(copy.deepcopy(dict(data))))
+    scenario_checks.check_faults(sc)  # against the DBC's payloads and CRC, inside the run window
+    return sc
 
 
 # ---------------------------------------------------------------------------- public API
@@ -576,6 +581,7 @@ def scenario_from_dict(data: Mapping[str, Any], name: str | None = None) -> Scen
     """Build a scenario from TOML-shaped data (``name`` is the default when data has none)."""
     if not isinstance(data, Mapping):
         raise ScenarioError(f"a scenario must be a table, got {type(data).__name__}")
+    scenario_checks.check_nesting(dict(data))
     return _build(data, name, None)
 
 
@@ -610,7 +616,11 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: not TOML: not UTF-8 text (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{path}: not TOML: {err}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not a usable scenario: tables and arrays nested deeper than the TOML parser "
+                            f"can follow (a scenario allows {scenario_checks.MAX_NESTING} levels)") from None
     try:
+        scenario_checks.check_nesting(data)
         return _build(data, path.stem, path)
     except ScenarioError as err:
         raise ScenarioError(f"{path}: {err}") from None
