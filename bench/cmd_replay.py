@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import sys
 from pathlib import Path
 
 from bench.buses import BusSpec, add_bus_arguments, open_bus
@@ -85,6 +86,9 @@ def add_arguments(p) -> None:
     o.add_argument("--scenario", default=None, help="with --dut shim: the DUT's configuration from this scenario")
     o.add_argument("--dut-config", type=Path, default=None,
                    help="with --dut shim: the DUT's configuration from this JSON file (ShimConfig.to_dict())")
+    o.add_argument("--force", action="store_true",
+                   help="replace an existing --out file (never an input), and allow more than 10,000 --loop passes "
+                        "or a --out estimated above 5 GB")
     p.add_argument("--max-diff", type=int, default=20, help="differences listed with --compare (default 20)")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
 
@@ -134,14 +138,56 @@ def _shim_config(args, run):
     raise InputError("--dut shim needs the DUT's configuration: replay a run folder, or give --scenario or --dut-config")
 
 
+def _inputs(args, src: Path) -> list:
+    from bench.clobber import inputs_of
+
+    return [*inputs_of("the replay source", src), *inputs_of("--dbc", args.dbc), *inputs_of("--dut-config", args.dut_config),
+            *inputs_of("--scenario", args.scenario if args.scenario and Path(args.scenario).exists() else None)]
+
+
+def _check_out(args, src: Path, is_stimulus: bool) -> None:
+    """Before anything is read or written: --out is not an input, not an existing file without
+    --force, and its expected size is within the bound (bench.sizing)."""
+    from bench import sizing
+    from bench.clobber import refuse_clobber
+
+    out = args.out
+    refuse_clobber([("--out", out)], _inputs(args, src))
+    if out.exists() and not args.force:
+        raise InputError(f"--out {out} already exists; give a new file, or --force to replace it")
+    if out.is_dir():
+        raise InputError(f"--out {out} is a directory; give a log file name")
+    log = src
+    if src.is_dir():
+        from bench.replay import RunRecording
+
+        log = RunRecording.open(src).log
+    try:
+        frames = sizing.source_frames(log)
+    except Exception:  # noqa: BLE001 - an unreadable source is refused by its reader below, naming the line
+        return
+    layout = args.layout or "classic"
+    if is_stimulus:  # a row may send one frame of every message of the contract
+        import dbc
+
+        frames *= len(dbc.load(layout).messages)
+    total = sizing.estimate_replay(frames, args.loop, layout, out.suffix.lower() or ".log")
+    note = sizing.refuse_large(total, args.force, f"--out {out} with --loop {args.loop}",
+                               f"expected: about {total / 1e9:.2f} GB ({frames:,} frames x {args.loop} passes)")
+    if note:
+        print(note, file=sys.stderr)
+
+
 def run(args) -> int:
     from bench import replay as rp
+    from bench import sizing
     from bench.stimulus import Stimulus, is_stimulus_csv
 
     logging.getLogger("can").addHandler(logging.NullHandler())  # python-can's reader warnings: our errors say it
     src = Path(args.source)
     if not src.exists():
         raise InputError(f"replay source not found: {src}")
+    sizing.refuse_loops(args.loop, args.force)
     run_rec = rp.RunRecording.open(src) if src.is_dir() else None
     contract = _contract(args, run_rec)
     if args.compare and args.dut != "shim":
@@ -156,6 +202,8 @@ def run(args) -> int:
     if args.out is not None and bus_given:
         raise InputError("--out writes the frames to a file instead of a bus; drop -i/-c or --out")
     timing = _timing(args)
+    if args.out is not None:
+        _check_out(args, src, run_rec is None and is_stimulus_csv(src))
 
     if run_rec is not None:
         source, origin, kind = rp.read_log(run_rec.log), None, f"run {src} ({run_rec.log.name})"
@@ -178,9 +226,10 @@ def run(args) -> int:
     if args.dut == "shim":
         return _to_shim(args, contract, run_rec, source, tf, timing, kind)
 
-    items = ((t, tf(f, t)) for t, f in rp.timeline(source, timing, origin=origin))
+    back = rp.Backwards()
+    items = ((t, tf(f, t)) for t, f in rp.timeline(source, timing, origin=origin, backwards=back))
     if args.out is not None:
-        stats = _to_file(args.out, items)
+        stats = _to_file(args.out, items, keep=lambda: tf.stats.frames_in > 0)
         sink = f"file {args.out}"
     else:
         from bench.recorder import StopSignals
@@ -195,6 +244,8 @@ def run(args) -> int:
     st = tf.stats
     if st.frames_in == 0:
         raise InputError(f"{src}: no frames to replay" + (" in the --start/--stop window" if args.start or args.stop else ""))
+    if back.frames:
+        print(back.warning(), file=sys.stderr)
     print(f"replayed {kind} -> {sink}: {stats.line()}")
     if not args.quiet:
         print(f"  frames read {st.frames_in}, sent {st.frames_out}, filtered {st.filtered}, unknown to the DBC "
@@ -203,7 +254,12 @@ def run(args) -> int:
     return 130 if stats.stopped else 0
 
 
-def _to_file(path: Path, items):
+def _to_file(path: Path, items, keep=lambda: True):
+    """Write the frames to a temporary file beside ``path``, renamed onto it at the end (so a
+    failed replay leaves no partial file and never truncates an existing one); with nothing to
+    keep (``keep()`` false: no frames) the temporary file is removed."""
+    import os
+
     import can
 
     from bench.recorder import LOG_SUFFIXES
@@ -212,7 +268,8 @@ def _to_file(path: Path, items):
     if path.suffix.lower() not in LOG_SUFFIXES:
         raise InputError(f"--out: {path.suffix or 'no suffix'!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = can.Logger(str(path))
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    writer = can.Logger(str(tmp))
     stats = PlayStats()
     last = 0.0
     try:
@@ -223,8 +280,18 @@ def _to_file(path: Path, items):
             writer.on_message_received(f)
             stats.frames_sent += 1
             last = t
-    finally:
+    except BaseException as err:
         writer.stop()
+        if isinstance(err, Exception) or stats.frames_sent == 0:
+            tmp.unlink(missing_ok=True)
+        else:  # interrupted (SIGINT): the frames replayed so far are kept, every line complete
+            os.replace(tmp, path)
+        raise
+    writer.stop()
+    if keep():
+        os.replace(tmp, path)
+    else:
+        tmp.unlink(missing_ok=True)
     stats.duration_s = last
     return stats
 
@@ -237,13 +304,17 @@ def _to_shim(args, contract, run_rec, source, tf, timing, kind) -> int:
     shim = dut_shim.Shim(cfg, contract)
     rate = float(cfg.rate_hz)
 
+    back = rp.Backwards()
+
     def items():
-        for t, f in rp.imu_time(source, rate, contract, timing):
+        for t, f in rp.imu_time(source, rate, contract, timing, backwards=back):
             if f.is_error_frame or not rp.is_ins(contract, f):
                 f = tf(f, t)
             yield t, f
 
     produced = rp.replay_into_shim(items(), shim, rate, contract=contract)
+    if back.frames:
+        print(back.warning(), file=sys.stderr)
     roll, pitch, heading = shim.attitude()
     c = shim.counters
     print(f"replayed {kind} -> DUT shim (lock-step): state {shim.state.name}, roll {roll:.9f} rad, pitch {pitch:.9f} rad, "

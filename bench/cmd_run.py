@@ -47,6 +47,9 @@ def run(args) -> int:
     from bench.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    from bench.preflight import preflight_run  # --duration, clobbered inputs, size bound (see that module)
+
+    preflight_run(args, scenario)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:

@@ -721,24 +721,54 @@ class Timing:
             raise InputError(f"--loop must be an integer >= 1, got {self.loops!r}")
 
 
-def timeline(source: Iterable[can.Message], timing: Timing, origin: float | None = None
-             ) -> Iterator[tuple[float, can.Message]]:
+@dataclass
+class Backwards:
+    """Frames stamped earlier than the frame before them (the replay's timestamp policy).
+
+    Such a frame keeps its place in the file's order and is sent at the time of the frame before
+    it (a replay clock never runs backwards); it is counted here, never dropped."""
+
+    frames: int = 0
+    max_back_s: float = 0.0
+
+    def add(self, back_s: float) -> None:
+        self.frames += 1
+        self.max_back_s = max(self.max_back_s, back_s)
+
+    def warning(self) -> str:
+        return (f"warning: {self.frames} frame(s) stamped earlier than the frame before them (by up to "
+                f"{self.max_back_s:.6f} s): kept in the file's order, sent at the previous frame's time")
+
+
+def timeline(source: Iterable[can.Message], timing: Timing, origin: float | None = None,
+             backwards: Backwards | None = None) -> Iterator[tuple[float, can.Message]]:
     """(t_s, frame): each frame of the window with its time on the replay time line (log seconds).
 
     ``source`` is iterated once per pass (a :class:`LogSource` re-opens its file), so a long log
     loops in constant memory. Time 0 is ``origin`` on the source's clock (default: the first
     frame's timestamp; a stimulus passes 0, its ``t_s`` are replay times); ``start_s`` is
-    subtracted so the window starts at 0.
+    subtracted so the window starts at 0. Timestamps that go backwards: see :class:`Backwards`
+    (counted into ``backwards`` when given; the time line itself never decreases).
     """
     offset = 0.0
     for _ in range(timing.loops):
         t0 = origin
         first = last = None
+        prev = None
         n = 0
         for frame in source:
             if t0 is None:
                 t0 = frame.timestamp
             rel = frame.timestamp - t0
+            if prev is not None and rel < prev:
+                if backwards is not None:
+                    backwards.add(prev - rel)
+                rel = prev
+            elif prev is None and rel < 0.0:  # a stimulus's first row before its origin: count, keep
+                if backwards is not None:
+                    backwards.add(-rel)
+                rel = 0.0
+            prev = rel
             if rel < timing.start_s:
                 continue
             if timing.stop_s is not None and rel >= timing.stop_s:
@@ -1081,7 +1111,7 @@ class RunRecording:
 
 
 def imu_time(source: Iterable[can.Message], rate_hz: float, contract: dbc.Contract,
-             timing: Timing | None = None) -> Iterator[tuple[float, can.Message]]:
+             timing: Timing | None = None, backwards: Backwards | None = None) -> Iterator[tuple[float, can.Message]]:
     """(t_s, frame) on the IMU time base, for a lock-step replay into a DUT.
 
     A recording of an in-process run is stamped with IMU time already (sample k at ``k dt``); a
@@ -1107,16 +1137,22 @@ def imu_time(source: Iterable[can.Message], rate_hz: float, contract: dbc.Contra
         break
     start = timing.start_s if timing is not None else 0.0
     stop = timing.stop_s if timing is not None else None
-    t0 = None
+    t0 = prev = None
     for f in source:
+        ts = f.timestamp
         if t0 is None:
-            t0 = f.timestamp
-        rel = f.timestamp - t0
+            t0 = ts
+        if prev is not None and ts < prev:  # timestamps going backwards: kept in order (see Backwards)
+            if backwards is not None:
+                backwards.add(prev - ts)
+            ts = prev
+        prev = ts
+        rel = ts - t0
         if rel < start:
             continue
         if stop is not None and rel >= stop:
             break
-        yield f.timestamp + shift, f
+        yield ts + shift, f
 
 
 def compare_run(run_dir: str | Path, *, shim_config=None, transform: Transform | None = None,

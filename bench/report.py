@@ -138,7 +138,8 @@ def summary_table(result: dict) -> str:
              f"{'angle':8s} {'error':>9s} {'predicted':>9s} {'tolerance':>9s}  unit"]
     for a in ANGLES:
         scale, unit = (1e3, "mrad") if a == "heading" else (1e6, "urad")
-        lines.append(f"{a:8s} {f(result['error'][f'{a}_rad'], scale)} {f((result['predicted'] or {}).get(f'{a}_rad'), scale)}"
+        lines.append(f"{a:8s} {f((result.get('error') or {}).get(f'{a}_rad'), scale)} "
+                     f"{f((result['predicted'] or {}).get(f'{a}_rad'), scale)}"
                      f" {f((result['tolerance'] or {}).get(f'{a}_rad'), scale)}  {unit}")
     fr = result["frames"]
     lines.append("frames: " + ", ".join(f"{k} {v}" for k, v in fr.items()))
