@@ -59,8 +59,8 @@ def run(args) -> int:
     import dbc
     from bench.recorder import Recorder, StopSignals
 
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    if args.duration is not None and not (args.duration > 0 and args.duration != float("inf")):
+        raise InputError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
     contract = dbc.load(args.layout)
     summary = Summary(contract)
     rec = Recorder(args.out)  # a bad file name fails before the bus is opened

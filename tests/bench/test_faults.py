@@ -144,7 +144,7 @@ def ins_bytes(trace):
     ({"kind": "drop", "start_s": 1.0, "target": "IMU_GYROX"}, "did you mean 'IMU_GYRO_X'?"),
     ({"kind": "drop", "start_s": 1.0, "target": "INS_STATE"}, "INS_STATE is sent by the DUT, not the IMU"),
     ({"kind": "flood", "start_s": 1.0, "load": 0.1, "id": 0x100}, "faults[0].id: 0x100 is IMU_GYRO_X"),
-    ({"kind": "flood", "start_s": 1.0, "load": 0.1, "target": "IMU_GYRO_X"}, "a flood fault has no target"),
+    ({"kind": "flood", "start_s": 1.0, "load": 0.1, "target": "IMU_GYRO_X"}, "a flood fault adds frames to the whole bus"),
     ({"kind": "delay", "start_s": 1.0}, "needs exactly one of delay_s and delay_samples, got neither"),
     ({"kind": "corrupt_valid_crc", "start_s": 1.0, "target": "IMU_STATUS", "signal": "GyroCountX", "offset": 1},
      "no message of target IMU_STATUS has a payload signal 'GyroCountX'"),

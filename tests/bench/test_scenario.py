@@ -156,7 +156,9 @@ def test_temperature_model_sets_the_warmup_time_constant(tmp_path):
 
 
 def test_faults_are_kept_read_only(tmp_path):
-    s = load_scenario(write(tmp_path, MINIMAL + '[[faults]]\nkind = "drop"\nstart_s = 10.0\n[[faults]]\nkind = "stall"\n'))
+    # the fault tables are validated when the scenario loads (bench.scenario_checks), so both are complete
+    s = load_scenario(write(tmp_path, MINIMAL + '[[faults]]\nkind = "drop"\nstart_s = 10.0\n[[faults]]\nkind = "stall"\n'
+                                                'start_s = 20.0\nduration_s = 0.5\n'))
     assert [f["kind"] for f in s.faults] == ["drop", "stall"] and s.faults[0]["start_s"] == 10.0
     with pytest.raises(TypeError):
         s.faults[0]["kind"] = "other"  # type: ignore[index]
