@@ -151,8 +151,12 @@ def _check_out(args, src: Path, is_stimulus: bool) -> None:
     from bench import sizing
     from bench.clobber import refuse_clobber
 
+    from bench.recorder import LOG_SUFFIXES
+
     out = args.out
     refuse_clobber([("--out", out)], _inputs(args, src))
+    if out.suffix.lower() not in LOG_SUFFIXES:
+        raise InputError(f"--out: {out.suffix or 'no suffix'!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
     if out.exists() and not args.force:
         raise InputError(f"--out {out} already exists; give a new file, or --force to replace it")
     if out.is_dir():
