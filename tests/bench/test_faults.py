@@ -601,3 +601,68 @@ def test_intolerable_stall_ends_in_fault(tmp_path):
     assert result["alignment_state"] == "fault"
     assert "aligned" not in {s["state"] for s in result["states"]}
     assert result["verdict"] == "fail"
+
+
+# ------------------------------------------------------------------ fault parameters that did not do what was asked (issue 13)
+
+CRC_BITS = range(C.spec("IMU_GYRO_X").e2e.crc_byte * 8,
+                 C.spec("IMU_GYRO_X").e2e.crc_byte * 8 + C.spec("IMU_GYRO_X").e2e.profile.crc_bits)
+
+
+@pytest.mark.parametrize("layout, bit, message", [
+    ("classic", 500, "faults[0].bit must be < 64"),  # wrapped to bit 52 before
+    ("classic", 64, "faults[0].bit must be < 64"),
+    ("classic", 0, "bit 0 is in IMU_GYRO_X's E2E CRC (bits 0..7"),  # flipped the CRC byte before
+    ("classic", 7, "bit 7 is in IMU_GYRO_X's E2E CRC"),
+    ("fd", 15, "bit 15 is in IMU_SAMPLE's E2E CRC (bits 0..15"),  # CRC-16 in the FD layout, from its DBC
+    ("fd", 256, "faults[0].bit must be < 256"),
+])
+def test_corrupt_bit_is_checked_against_the_payload_and_the_crc_from_the_dbc(layout, bit, message):
+    with pytest.raises(ScenarioError) as e:
+        F.parse_faults([{"kind": "corrupt", "start_s": 1.0, "count": 1, "bit": bit}], dbc.load(layout), RATE)
+    assert message in str(e.value)
+
+
+def test_corrupt_bit_flips_exactly_that_bit_outside_the_crc():
+    first_outside = max(CRC_BITS) + 1
+    for bit in (first_outside, 63):
+        f, tx = make({"kind": "corrupt", "target": "IMU_GYRO_X", "start_s": 0.0, "count": 1, "bit": bit})
+        frames = sample_frames(tx.encoder, 1)
+        before = int.from_bytes(frames[0].data, "little")
+        out = f.apply(list(frames), DT, 1)
+        assert int.from_bytes(out[0].data, "little") ^ before == 1 << bit
+
+
+def test_corrupt_bits_beyond_the_bits_outside_the_crc_are_refused():
+    outside = 64 - len(CRC_BITS)
+    F.parse_faults([{"kind": "corrupt", "start_s": 1.0, "count": 1, "bits": outside}], C, RATE)
+    with pytest.raises(ScenarioError, match=f"faults\\[0\\].bits must be <= {outside}"):
+        F.parse_faults([{"kind": "corrupt", "start_s": 1.0, "count": 1, "bits": outside + 1}], C, RATE)
+
+
+def test_count_and_duration_together_are_refused():
+    with pytest.raises(ScenarioError, match="give count or duration_s, not both"):
+        F.parse_faults([{"kind": "drop", "start_s": 1.0, "count": 3, "duration_s": 0.5}], C, RATE)
+
+
+def test_a_fault_after_the_run_is_refused_when_the_scenario_loads(tmp_path):
+    from bench.scenario import load_scenario as load
+
+    p = tmp_path / "late.toml"
+    p.write_text('[site]\nlatitude_deg = 45.0\n[alignment]\ninitial = "given"\nfine_s = 2.0\n'
+                 '[[faults]]\nkind = "drop"\nstart_s = 1e12\n')
+    with pytest.raises(ScenarioError, match=r"faults\[0\].start_s must be <= .* = 2 s .*got 1e\+12"):
+        load(p)
+    p.write_text(p.read_text().replace("1e12", "2.0"))  # the last sample is at 2.0 s: inside
+    assert load(p).faults[0]["start_s"] == 2.0
+
+
+@pytest.mark.parametrize("kind, extra", [("flood", {"load": 0.2}), ("error_frames", {})])
+def test_target_all_is_the_whole_bus_for_kinds_that_add_frames(kind, extra):
+    """The docs offer target = "all"; a flood and error frames act on the whole bus, so "all" is that."""
+    f, tx = make({"kind": kind, "target": "all", "start_s": 0.0, "count": 5, **extra})
+    frames = sample_frames(tx.encoder, 1)
+    out = []
+    for k in range(1, 40):
+        out += f.apply(list(sample_frames(tx.encoder, k)), k * DT, k)
+    assert f.touched_total == 5 and len(out) == 39 * len(frames) + 5

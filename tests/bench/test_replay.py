@@ -486,3 +486,121 @@ def test_a_changed_gain_disagrees(recorded_run, tmp_path, capsys):
     assert cli.main(["replay", str(recorded_run), "--dut", "shim", "--compare",
                      "--dut-config", str(tmp_path / "dut.json")]) == 1
     assert "DISAGREES" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ outputs never clobber inputs (issue 13)
+
+def _one_line(err):
+    return len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("how", ["same path", "hard link", "symlink", "run folder log"])
+def test_replay_onto_its_own_source_is_refused_and_the_source_kept(tmp_path, capsys, how):
+    src = write_log(tmp_path / "a.log", imu_frames(50))
+    before = src.read_bytes()
+    source, out = str(src), str(src)
+    if how == "hard link":
+        (tmp_path / "b.log").hardlink_to(src)
+        out = str(tmp_path / "b.log")
+    elif how == "symlink":
+        (tmp_path / "s.log").symlink_to(src)
+        source = str(tmp_path / "s.log")
+    elif how == "run folder log":
+        run = tmp_path / "run"
+        run.mkdir()
+        shutil.copy(src, run / "frames.log")
+        (run / "manifest.json").write_text(json.dumps({"log": "frames.log", "layout": "classic"}))
+        source, out, src = str(run), str(run / "frames.log"), run / "frames.log"
+    capsys.readouterr()
+    assert cli.main(["replay", source, "--asap", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and "same file" in err and "--out" in err, err
+    assert src.read_bytes() == before  # was truncated to 0 bytes before the check existed
+
+
+def test_out_is_never_an_existing_file_without_force_and_is_written_atomically(tmp_path, capsys):
+    src = write_log(tmp_path / "a.log", imu_frames(10))
+    out = tmp_path / "out.log"
+    out.write_text("not ours\n")
+    assert cli.main(["replay", str(src), "--asap", "--out", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err and out.read_text() == "not ours\n"
+    # a replay that ends in an error (no frame in the window) leaves the existing file alone, no temporary file
+    assert cli.main(["replay", str(src), "--asap", "--force", "--start", "100", "--out", str(out)]) == 2
+    assert out.read_text() == "not ours\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.log", "out.log"]
+    assert cli.main(["replay", str(src), "--asap", "--force", "--out", str(out), "-q"]) == 0
+    assert len(list(rp.read_log(out))) == 60
+
+
+# ------------------------------------------------------------------ timestamps going backwards (issue 13)
+
+def _backwards_log(tmp_path, n=2000, at=1000, back_s=0.5):
+    """n frames 1 ms apart; frame ``at`` stamped ``back_s`` before the first frame, in a python-can CSV log
+    (python-can's candump writer would clamp that stamp to the first frame's; the CSV keeps it)."""
+    frames = frames_at([10.0 + 0.001 * i for i in range(n)])
+    for i, f in enumerate(frames):
+        f.data = bytearray(i.to_bytes(2, "little") + bytes(6))  # each frame identifiable
+    frames[at].timestamp = 10.0 - back_s
+    return write_log(tmp_path / "back.csv", frames), frames
+
+
+def test_a_frame_stamped_before_the_first_is_kept_in_order_and_counted_asap(tmp_path, capsys):
+    src, frames = _backwards_log(tmp_path)
+    out = tmp_path / "out.log"
+    capsys.readouterr()
+    assert cli.main(["replay", str(src), "--asap", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "sent 2000 frames" in cap.out, cap.out  # was "sent 1999", exit 0
+    assert _one_line(cap.err) and "warning: 1 frame(s)" in cap.err and "1.499000 s" in cap.err, cap.err  # 10.999 - 9.5
+    got = list(rp.read_log(out))
+    assert [bytes(g.data) for g in got] == [bytes(f.data) for f in frames]  # every frame, in the file's order
+    t = [g.timestamp for g in got]
+    assert all(b >= a for a, b in zip(t, t[1:]))  # sent at the previous frame's time: the clock never runs back
+    assert t[1000] == t[999]
+
+
+def test_a_frame_stamped_before_the_first_is_kept_when_paced(tmp_path):
+    src, frames = _backwards_log(tmp_path)
+    clock = FakeClock()
+    bus = RecordingBus(clock)
+    back = rp.Backwards()
+    timing = rp.Timing(speed=2.0)
+    st = rp.Player(bus, timing, clock=clock).play(rp.timeline(rp.read_log(src), timing, backwards=back))
+    assert st.frames_sent == len(bus.sent) == 2000 and back.frames == 1
+    # behind the frame before it (10 + 0.999 s) by 1.499 s; 1e-9: float sums of the stamps, printed with 6 decimals
+    assert back.max_back_s == pytest.approx(0.5 + 0.001 * 999, abs=1e-9)
+    assert [bytes(m.data) for _t, m in bus.sent] == [bytes(f.data) for f in frames]
+    assert st.lateness_max_s == 0.0  # with the fake clock no frame is late: the backwards one is not due in the past
+
+
+def test_paced_replay_on_a_bus_keeps_the_backwards_frame(tmp_path, capsys):
+    src, _frames = _backwards_log(tmp_path, n=200, at=100)
+    capsys.readouterr()
+    assert cli.main(["replay", str(src), "-i", "virtual", "-c", f"back-{id(object())}", "--speed", "20"]) == 0
+    cap = capsys.readouterr()
+    assert "sent 200 frames" in cap.out and "warning: 1 frame(s)" in cap.err, (cap.out, cap.err)
+
+
+def test_imu_time_keeps_a_backwards_frame_for_the_dut():
+    frames = imu_frames(5)
+    frames.insert(10, frames_at([0.5])[0])  # before the first frame's 1.01 s
+    back = rp.Backwards()
+    got = list(rp.imu_time(frames, 100.0, C, rp.Timing(), backwards=back))
+    assert len(got) == len(frames) and back.frames == 1
+    assert got[10][0] == got[9][0]
+
+
+# ------------------------------------------------------------------ size bounds (issue 13)
+
+def test_loop_beyond_the_bound_needs_force(tmp_path, capsys):
+    from bench.sizing import MAX_LOOPS
+
+    src = write_log(tmp_path / "one.log", frames_at([0.0]))
+    out = tmp_path / "loop.log"
+    capsys.readouterr()
+    assert cli.main(["replay", str(src), "--asap", "--loop", str(MAX_LOOPS + 1), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and f"--loop {MAX_LOOPS + 1}" in err and "--force" in err, err
+    assert not out.exists()
+    assert cli.main(["replay", str(src), "--asap", "--force", "--loop", str(MAX_LOOPS + 1), "--out", str(out), "-q"]) == 0
+    assert len(list(rp.read_log(out))) == MAX_LOOPS + 1

@@ -1,5 +1,6 @@
 """Scenario files: the binding keys of issue 5, defaults, every class of bad input, variants."""
 
+import json
 import math
 import subprocess
 import sys
@@ -8,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+import dbc
 from bench.errors import ScenarioError
 from bench.scenario import (
     SCENARIO_DIR, list_scenarios, load_scenario, override, scenario_from_dict, schema_lines,
@@ -260,3 +262,76 @@ def test_cli_scenarios_lists_one_line_each():
     lines = out.stdout.strip().splitlines()
     assert len(lines) == len(list_scenarios())
     assert any(line.startswith("paper-fig6-8 ") for line in lines)
+
+
+# ----------------------------------------------------------------------- load-time checks (issue 13)
+
+RATES = [50, 55, 60, 70, 75, 99.5, 100, 105, 110, 123.4, 250, 500, 995, 1000]
+
+
+@pytest.mark.parametrize("layout", ["classic", "fd"])
+def test_the_rate_rule_is_the_emulators(tmp_path, layout):
+    """A rate is accepted when the scenario loads exactly when the emulator's transmitter accepts it
+    (whole samples per IMU_STATUS cycle); before, 55, 75 and 99.5 Hz loaded and crashed the run."""
+    import emulator
+    from emulator.config import ConfigError
+
+    contract = dbc.load(layout)
+    seen = set()
+    for rate in RATES:
+        try:
+            emulator.Transmitter(None, contract, emulator.ImuConfig(latitude_rad=0.7, rate_hz=rate))
+            emulator_ok = True
+        except ConfigError:
+            emulator_ok = False
+        text = MINIMAL + f'[imu]\nrate_hz = {rate}\nlayout = "{layout}"\n[alignment]\ninitial = "given"\ncorner_hz = 0.5\n'
+        try:
+            load_scenario(write(tmp_path, text))
+            loads = True
+        except ScenarioError as e:
+            assert "imu.rate_hz" in str(e) and "whole number of samples" in str(e) and f"{rate:g}" in str(e)
+            loads = False
+        assert loads == emulator_ok, rate
+        seen.add(loads)
+    assert seen == {True, False}  # the list holds rates of both kinds
+
+
+@pytest.mark.parametrize("name", ["../../../../tmp/x/evil", "/tmp/abs", "a/b", "a\\b", "..", "a..b", ".hidden",
+                                  "-rf", "a\x00b", "x" * 65, "a b", "caf\u00e9", ""])
+def test_a_name_that_is_not_a_plain_file_name_is_refused(tmp_path, name):
+    text = f"name = {json.dumps(name)}\n" + MINIMAL
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(write(tmp_path, text))
+    msg = str(e.value)
+    assert "name" in msg and "\n" not in msg
+    if name:
+        assert repr(name)[1:-1][:40] in msg  # the bad value, as Python shows it (NUL as \x00)
+
+
+@pytest.mark.parametrize("name", ["paper-fig6-8", "a_b.c+1", "X" * 64, "3d"])
+def test_plain_names_load(tmp_path, name):
+    assert load_scenario(write(tmp_path, f'name = "{name}"\n' + MINIMAL)).name == name
+
+
+def test_a_file_stem_that_cannot_name_a_directory_is_refused(tmp_path):
+    with pytest.raises(ScenarioError, match=r"name: the file stem '\.hidden' starts with '\.'"):
+        load_scenario(write(tmp_path, MINIMAL, name=".hidden.toml"))
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("a = " + "[" * 5000 + "]" * 5000 + "\n", "nested deeper than the TOML parser"),  # RecursionError before
+    ("[" + ".".join("abcdefghi") + "]\nx = 1\n" + MINIMAL, "a.b.c.d.e.f.g.h: tables and arrays nested 9 levels deep"),
+])
+def test_nesting_is_bounded(tmp_path, text, needle):
+    with pytest.raises(ScenarioError, match=needle.replace(".", r"\.").replace("[", r"\[")):
+        load_scenario(write(tmp_path, text))
+
+
+def test_nesting_is_bounded_for_dicts_too():
+    deep: dict = {}
+    node = deep
+    for _ in range(2000):
+        node["x"] = {}
+        node = node["x"]
+    with pytest.raises(ScenarioError, match="nested 9 levels deep"):
+        scenario_from_dict({"site": {"latitude_deg": 1.0}, "a": deep})
