@@ -7,7 +7,11 @@ A scenario lists faults as an array of tables::
     target = "IMU_GYRO_X"    # a DBC message or stream the IMU sends, or "all" (default per kind)
     start_s = 2.0            # IMU time (t = 0 at power-on) of the first sample affected
     count = 3                # how many target frames are touched (optional)
-    duration_s = 0.5         # or for how long (optional; with neither, until the end of the run)
+    duration_s = 0.5         # or for how long (optional, not with count; with neither, until the end)
+
+Faults are checked when the scenario loads (bench.scenario_checks): against the DBC of the layout
+(payload lengths, the E2E CRC's position) and the run window (``start_s`` at most the run's end).
+``flood`` and ``error_frames`` add frames to the whole bus: their target is ``"all"`` (or left out).
 
 Each fault object implements the emulator's fault hook: ``bind(transmitter)`` once (it gets the
 contract, the sender's encoder and the rate), then ``apply(frames, t_s, k)`` for the frames of
@@ -34,7 +38,8 @@ Kinds (parameters in brackets, defaults after ``=``):
 - ``jitter`` [max_s]: each target frame held back by a random time, uniform in ``[0, max_s]``,
   rounded to whole sample periods (so frames can overtake each other).
 - ``corrupt`` [bits = 1 | bit]: flip ``bits`` random payload bits (CRC bytes excluded), or the
-  bit number ``bit`` (little-endian bit numbering of the payload); the CRC is left stale.
+  bit number ``bit`` (little-endian bit numbering of the payload; below 8 x the DBC length of
+  every target message and outside its CRC, never wrapped); the CRC is left stale.
 - ``corrupt_valid_crc`` [signal, offset | value]: change one signal and re-encode with the
   frame's own E2E counter and a correct CRC (only plausibility checks can catch it); an
   unsigned integer signal (a rolling count) wraps modulo its width, others are clamped to the
