@@ -41,6 +41,9 @@ def _files(d: Path) -> dict:
     w("nan.toml", MINIMAL.replace("36.37", "nan"))
     w("not_toml.toml", "this is [not toml\n")
     w("bad_fault.toml", MINIMAL + '[[faults]]\nkind = "dorp"\nstart_s = 1.0\n')
+    w("rate55.toml", MINIMAL + "[imu]\nrate_hz = 55\n")  # issue 13: a 19-line traceback from the emulator before
+    w("evil_name.toml", 'name = "../../../../tmp/x/evil"\n' + MINIMAL)
+    w("deep.toml", "a = " + "[" * 5000 + "]" * 5000 + "\n")
     enc = dbc.load("classic").encoder()
     frames = enc.encode_stream("imu_sample", {"SampleCounter": 1, "GyroCountX": 1, "GyroCountY": 2, "GyroCountZ": 3,
                                               "AccelCountX": 4, "AccelCountY": 5, "AccelCountZ": 6}, timestamp=0.01)
@@ -50,6 +53,8 @@ def _files(d: Path) -> dict:
         wr.on_message_received(m)
     wr.stop()
     f["good.log"] = str(good)
+    (d / "self.log").write_bytes(good.read_bytes())
+    f["self.log"] = str(d / "self.log")
     text = good.read_text()
     w("truncated.log", text[:-7])
     lines = text.splitlines(True)
@@ -87,6 +92,17 @@ def _cases(f: dict, d: Path) -> dict:
         "scenario not TOML": ([b("imu-bench"), "run", f["not_toml.toml"], "--out", run_dir], "not TOML"),
         "scenario bad fault": ([b("imu-bench"), "run", f["bad_fault.toml"], "--out", run_dir],
                                "faults[0].kind: unknown fault kind 'dorp'; did you mean 'drop'?"),
+        # issue 13: validation at load time, outputs never clobber inputs
+        "scenario rate rule": ([b("imu-bench"), "run", f["rate55.toml"], "--out", run_dir],
+                               "imu.rate_hz must give a whole number of samples per 100 ms"),
+        "scenario name is a path": ([b("imu-bench"), "run", f["evil_name.toml"]], "'../../../../tmp/x/evil'"),
+        "scenario nested 5000 deep": ([b("imu-bench"), "run", f["deep.toml"], "--out", run_dir], "nested deeper"),
+        "run --duration inf": ([b("imu-bench"), "run", "paper-fig6-8", "--duration", "inf", "--out", run_dir],
+                               "--duration must be a finite number of seconds > 0, got inf"),
+        "run -i virtual -c shared": ([b("imu-bench"), "run", "paper-fig6-8", "-i", "virtual", "-c", "shared",
+                                      "--out", run_dir], "virtual interface does not cross processes"),
+        "replay onto its source": ([b("imu-bench"), "replay", f["self.log"], "--asap", "--out", f["self.log"]],
+                                   "is the same file as the replay source"),
         # DBC files
         "dbc missing": ([b("imu-bench"), "replay", f["good.log"], "--out", out, "--dbc", str(d / "none.dbc")],
                         "DBC file not found"),
@@ -174,3 +190,12 @@ def test_one_line_exit_2_no_traceback(outcomes, name):
     assert len(err.splitlines()) == 1, err
     expected = expect if isinstance(expect, tuple) else (expect,)
     assert any(e in err for e in expected), err
+
+
+def test_the_source_survives_a_replay_onto_itself(outcomes, tmp_path_factory):
+    """issue 13: `replay a.log --out a.log` left a.log at 0 bytes; now refused before anything is opened."""
+    p, _ = outcomes["replay onto its source"]
+    assert p.returncode == 2
+    d = Path(p.args[2]).parent
+    assert (d / "self.log").read_bytes() == (d / "good.log").read_bytes()
+

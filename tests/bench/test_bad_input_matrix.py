@@ -475,3 +475,14 @@ def test_figures(capsys):
               f"{len(FIGURES['failed'])} failed")
     assert len(CASES) >= 120
     assert FIGURES["tracebacks"] == 0
+
+
+def test_summary_table_without_an_error_block():
+    """issue 13: `run -i virtual -c shared` ended in a TypeError in the summary table when the run
+    had no estimate (result["error"] None); the table now shows n/a."""
+    from bench.report import summary_table
+
+    result = {"scenario": "x", "t_end_s": 0.0, "alignment_state": "none", "error": None, "predicted": None,
+              "tolerance": None, "frames": {"imu": 0}, "reasons": ["no INS frame received"], "verdict": "inconclusive"}
+    text = summary_table(result)
+    assert "n/a" in text and "verdict: INCONCLUSIVE" in text
