@@ -174,10 +174,9 @@ class _AnyName(dict):
 
 CASE_NAMES = list(_cases(_AnyName(), Path(".")))  # the names only; the files are written by the fixture
 
-# The fault table is checked when the run builds its faults, after the runner opened its virtual
-# buses; python-can then warns about buses left open ("VirtualBus was not properly shut down"), a
-# second stderr line. Fixed by building the faults before opening the buses in bench/runner.py (or
-# validating [[faults]] when the scenario loads); strict: this marker must go when that lands.
+# Cases known to fail (strict xfail markers). The fault tables, once checked only when the run
+# built its faults after opening its buses, are now validated when the scenario loads
+# (bench.scenario_checks), so none is left.
 KNOWN: dict = {}
 
 
