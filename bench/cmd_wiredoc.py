@@ -16,11 +16,19 @@ def add_arguments(p) -> None:
     p.add_argument("--check", action="store_true", help="exit 1 if the file differs from the DBC files")
 
 
+def _inputs() -> list:
+    import dbc
+
+    return [("the DBC file", Path(dbc.dbc_path(layout))) for layout in ("classic", "fd")]
+
+
 def run(args) -> int:
+    from bench.clobber import refuse_clobber
     from dbc.docgen import render
 
     text = render()
     out = Path(args.out)
+    refuse_clobber([("--out", out)], _inputs())  # never write the page over a DBC file it was made from
     if args.check:
         if not out.is_file():
             raise InputError(f"--out: {out} does not exist")

@@ -486,3 +486,19 @@ def test_summary_table_without_an_error_block():
               "tolerance": None, "frames": {"imu": 0}, "reasons": ["no INS frame received"], "verdict": "inconclusive"}
     text = summary_table(result)
     assert "n/a" in text and "verdict: INCONCLUSIVE" in text
+
+
+def test_wiredoc_never_writes_over_its_dbc(tmp_path, capsys, monkeypatch):
+    """`imu-bench wiredoc --out` pointed at a DBC file it reads is refused (a copy stands in for the
+    shipped file, so a failure cannot damage the repository's DBC)."""
+    from bench import cmd_wiredoc
+
+    copy = tmp_path / "imu_classic.dbc"
+    shutil.copy(dbc.dbc_path("classic"), copy)
+    monkeypatch.setattr(cmd_wiredoc, "_inputs", lambda: [("the DBC file", copy)])
+    link = tmp_path / "link.md"
+    os.link(copy, link)
+    before = copy.read_bytes()
+    rc, err, escaped = _one(["wiredoc", "--out", str(link)], capsys)
+    assert escaped is None and rc == 2 and "same file" in err and len(err.strip().splitlines()) == 1, err
+    assert copy.read_bytes() == before
