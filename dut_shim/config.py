@@ -133,6 +133,9 @@ class FaultConfig:
     e2e_window: int = 8
     e2e_min_ok: int = 6
     e2e_max_error: int = 1
+    e2e_max_error_ratio: float = 2.0
+    """Error frames (bad CRC / wrong length) per good sample, summed over the E2E window, above which
+    the stream is INVALID even though every check saw its sample (see docs/robustness.md)."""
     timeout_periods: float = 5.0
     """Receive deadline as a multiple of a stream's period (IMU sample period, DBC cycle time)."""
     max_rate_rad_s: float = math.radians(10.0)
@@ -146,7 +149,7 @@ class FaultConfig:
     def __post_init__(self) -> None:
         for name in ("max_lost_samples", "e2e_window", "e2e_min_ok", "e2e_max_error"):
             _int(f"faults.{name}", getattr(self, name))
-        for name in ("max_invalid_s", "timeout_periods", "max_rate_rad_s", "max_accel_dev_mps2", "restart_valid_s"):
+        for name in ("max_invalid_s", "e2e_max_error_ratio", "timeout_periods", "max_rate_rad_s", "max_accel_dev_mps2", "restart_valid_s"):
             object.__setattr__(self, name, _num(f"faults.{name}", getattr(self, name)))
         _check("faults.max_lost_samples", self.max_lost_samples, 0 <= self.max_lost_samples <= 1000, "in 0..1000")
         _check("faults.e2e_window", self.e2e_window, 1 <= self.e2e_window <= 64, "in 1..64")
@@ -154,6 +157,8 @@ class FaultConfig:
                f"in 1..faults.e2e_window ({self.e2e_window})")
         _check("faults.e2e_max_error", self.e2e_max_error, 0 <= self.e2e_max_error < self.e2e_window,
                f"in 0..faults.e2e_window - 1 ({self.e2e_window - 1})")
+        _check("faults.e2e_max_error_ratio", self.e2e_max_error_ratio, 0.0 <= self.e2e_max_error_ratio <= 1000.0,
+               "in 0..1000")
         _check("faults.max_invalid_s", self.max_invalid_s, self.max_invalid_s >= 0.0, ">= 0")
         _check("faults.timeout_periods", self.timeout_periods, self.timeout_periods >= 1.0, ">= 1")
         _check("faults.max_rate_rad_s", self.max_rate_rad_s, self.max_rate_rad_s > 0.0, "> 0")

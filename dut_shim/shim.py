@@ -153,7 +153,8 @@ class Shim:
                       (self._f_lo * self.dt) ** 2, (self._f_hi * self.dt) ** 2)
         # stream supervision
         status_period = contract.stream_messages(IMU_STATUS)[0].cycle_time_ms / 1000.0
-        mon = dict(window=f.e2e_window, min_ok=f.e2e_min_ok, max_error=f.e2e_max_error)
+        mon = dict(window=f.e2e_window, min_ok=f.e2e_min_ok, max_error=f.e2e_max_error,
+                   max_error_ratio=f.e2e_max_error_ratio)
         self._mon_imu = StreamMonitor(IMU_SAMPLE, self.dt, timeout_s=f.timeout_periods * self.dt, **mon)
         self._mon_status = StreamMonitor(IMU_STATUS, status_period, timeout_s=f.timeout_periods * status_period, **mon)
         # assembly tables

@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import dbc
 from dut_helpers import Run, Scene, decode_outputs, sample_signals, status_signals
 from dut_shim import AlignState, AlignmentConfig, Shim, ShimConfig, StreamState
+from dut_shim.alignment import FAULT_IMU_INVALID
 
 CONTRACT = dbc.load("classic")
 RATE = 50.0
@@ -119,32 +120,71 @@ def test_validity_never_seen_valid_stale_recovered():
     assert shim.state is AlignState.FINE
 
 
+def _bad_copies(n_copies):
+    """A frame hook adding ``n_copies`` copies of the sample's first frame with one flipped bit (bad CRC)."""
+    def hook(fs):
+        bad = []
+        for j in range(n_copies):
+            d = bytearray(fs[j % len(fs)].data)
+            d[5] ^= 0x10
+            bad.append(can.Message(arbitration_id=fs[j % len(fs)].arbitration_id, data=bytes(d), is_extended_id=False))
+        return fs + bad
+    return hook
+
+
 def test_bad_counter_invalid_recovered_and_holding_changes_nothing():
-    # Extra copies of good frames with a flipped bit (bad CRC) in two samples push the window's
-    # error count over max_error: INVALID; the good frames keep coming and are held, then used
-    # unchanged once VALID again: the result is the clean run's, to the last bit.
+    # A burst of bad-CRC copies beside the good frames of samples 100..103, 20 per sample: over
+    # the window (8 checks, 8 good samples) 80 error frames > e2e_max_error_ratio (2) x 8, so the
+    # stream is INVALID although each sample arrived; the good frames keep coming and are held,
+    # then used unchanged once the burst has left the window: the clean run's result, to the bit.
     n = 400
     ref, _ = run_clean(n)
     shim = make_shim()
     f = Feeder(shim)
     states = []
-
-    def corrupt_copies(fs):
-        bad = []
-        for fr in fs[:1]:
-            d = bytearray(fr.data)
-            d[5] ^= 0x10
-            bad.append(can.Message(arbitration_id=fr.arbitration_id, data=bytes(d), is_extended_id=False))
-        return fs + bad
-
     for k in range(1, n + 1):
-        f.step(k, corrupt_copies if k in (100, 103) else None)
+        f.step(k, _bad_copies(20) if 100 <= k <= 103 else None)
         states.append(shim.stream_states["imu_sample"])
     assert states[98] is StreamState.VALID and states[102] is StreamState.INVALID
     assert states[-1] is StreamState.VALID
-    assert shim.counters["crc_errors"] == 2 and shim.counters["samples_held"] > 0
+    assert shim.counters["crc_errors"] == 80 and shim.counters["samples_held"] > 0
     assert shim.state is AlignState.ALIGNED and shim.fault_bits == 0
     assert final(shim) == final(ref)
+
+
+def test_garbage_from_a_second_sender_below_the_ratio_is_discarded():
+    # Issue 13 item 14: about 150 bad frames/s from a second sender beside a 100 Hz IMU whose every
+    # sample arrives, i.e. 1.5 per sample (alternately 1 and 2): each bad frame is an error for
+    # itself only; every check saw its good sample, and 1.5 < e2e_max_error_ratio = 2 error frames
+    # per good sample over the window, so the stream stays VALID: no fault, nothing lost, and the
+    # result is the clean run's to the last bit. (Before: FAULT FaultImuInvalid, 0 samples lost.)
+    n = 400
+    ref, _ = run_clean(n)
+    shim = make_shim()
+    f = Feeder(shim)
+    states = set()
+    for k in range(1, n + 1):
+        f.step(k, _bad_copies(1 + k % 2))
+        if k > 10:
+            states.add(shim.stream_states["imu_sample"])
+    assert states == {StreamState.VALID}
+    assert shim.counters["crc_errors"] == sum(1 + k % 2 for k in range(1, n + 1))
+    assert shim.counters["imu_samples_lost"] == 0 and shim.fault_bits == 0 and shim.counters["faults"] == 0
+    assert shim.state is AlignState.ALIGNED and final(shim) == final(ref)
+
+
+def test_garbage_above_the_ratio_makes_the_stream_invalid_and_faults():
+    # The other side of the threshold: 3 bad frames per good sample, sustained (3 > 2): the window
+    # sums 24 error frames against 8 good samples, so the stream is INVALID although every sample
+    # arrives, and after max_invalid_s the alignment faults with FaultImuInvalid (no samples lost).
+    n = 400
+    shim = make_shim()
+    f = Feeder(shim)
+    for k in range(1, n + 1):
+        f.step(k, _bad_copies(3) if k > 50 else None)
+    assert shim.stream_states["imu_sample"] is StreamState.INVALID
+    assert shim.state is AlignState.FAULT and shim.fault_bits & FAULT_IMU_INVALID
+    assert shim.counters["imu_samples_lost"] == 0
 
 
 def test_e2e_counter_jump_discards_and_resynchronises():
