@@ -86,7 +86,7 @@ COUNTER_NAMES = (
     "undecodable", "conflicting_frames", "imu_samples_complete", "imu_samples_valid", "imu_samples_lost",
     "imu_samples_incomplete", "imu_samples_repeated", "imu_samples_out_of_sequence", "implausible",
     "resyncs", "samples_held", "samples_discarded", "status_valid", "bit_failures", "dither_mismatch",
-    "ins_sent", "ins_send_failed", "faults", "restarts",
+    "ins_sent", "ins_send_failed", "faults", "restarts", "imu_samples_expected", "counter_jumps", "overload_ticks",
 )
 
 
@@ -186,6 +186,9 @@ class Shim:
         self._last_fault_event_s: float | None = None
         self.last_decode_error: str | None = None
         self._k_start_cfg = self.alignment.n_start_min
+        # a SampleCounter gap may exceed the receive time since the chain's reference by the
+        # queueing a receiver can see: the deadline plus the tolerated invalid time
+        self._jump_slack_s = f.timeout_periods * self.dt + f.max_invalid_s
 
     # ------------------------------------------------------------ contract glue
     @staticmethod
@@ -385,6 +388,8 @@ class Shim:
         self._bad_run = 0  # implausible samples since the tail
         self._back_run = 0
         self._back_last: int | None = None
+        self._base_k: int | None = None  # sample index and receive time of the chain's latest reference
+        self._base_t = 0.0
         self._held: list[_Reading] = []
         if getattr(self, "_stripper", None) is not None:
             self._stripper.reset()
@@ -397,7 +402,8 @@ class Shim:
         epoch = max(0, round((k_est - s) / 65536.0))
         return s + 65536 * epoch
 
-    def _set_reference(self, s: int, vals: list, k: int) -> None:
+    def _set_reference(self, s: int, vals: list, k: int, now_s: float) -> None:
+        self._base_k, self._base_t = k, now_s
         self._ref_s = s
         self._ref_k = k
         self._ref_counts = list(vals)
@@ -416,12 +422,13 @@ class Shim:
             k_abs = self._epoch_index(s)
             if not 1 <= k_abs <= 1 + self._fc.max_lost_samples:
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, k_abs)
+                c["imu_samples_expected"] += 1
+                self._set_reference(s, vals, k_abs, now_s)
                 return
             # The counters are accumulated since power-on (the contract): sample 0 had all-zero
             # counts, so the very first samples need no reference of their own. Used only if the
             # increment from zero is plausible (an IMU that does not start at zero is caught).
-            self._set_reference((s - k_abs) & 0xFFFF, [0] * 6, 0)
+            self._set_reference((s - k_abs) & 0xFFFF, [0] * 6, 0, now_s)
             virtual = True
         delta = (s - self._ref_s) & 0xFFFF
         if delta == 0:
@@ -439,11 +446,23 @@ class Shim:
             if self._back_run >= _BACKWARD_RESYNC:  # the sender restarted: a new time base
                 self._discontinuity(FAULT_SAMPLE_LOSS, now_s)
                 c["resyncs"] += 1
+                c["imu_samples_expected"] += 1
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, self._epoch_index(s))
+                self._set_reference(s, vals, self._epoch_index(s), now_s)
             return
         self._back_run = 0
         k = self._ref_k + delta
+        if delta > 1 and (k - self._base_k) * self.dt > now_s - self._base_t + self._jump_slack_s:
+            # More samples skipped than the sender can have produced since the chain's reference
+            # (receive clock, plus the allowance for queueing): not a loss but a counter that jumped
+            # (a foreign or restarted sender). Counting it as lost gave absurd counts (issue 12 item 7).
+            c["counter_jumps"] += 1
+            c["resyncs"] += 1
+            mon.record_other()
+            c["imu_samples_expected"] += 1
+            self._discontinuity(FAULT_SAMPLE_LOSS, now_s)
+            self._set_reference(s, vals, self._epoch_index(s), now_s)
+            return
         # signed 32-bit difference of rolling counters: ((new - old + 2^31) mod 2^32) - 2^31
         d = [((v - r + _HALF32) & 0xFFFFFFFF) - _HALF32 for v, r in zip(vals, self._ref_counts)]
         wg, wa = self._w_g, self._w_a
@@ -462,24 +481,27 @@ class Shim:
         if g2 > lim_g2 or not lo2 <= a2 <= hi2:
             if virtual:  # the IMU's counters did not start at zero: this sample is the reference
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, k)
+                c["imu_samples_expected"] += 1
+                self._set_reference(s, vals, k, now_s)
                 return
             c["implausible"] += 1
             mon.record_error()
             self._bad_run += 1
             self._last_fault_event_s = now_s
             if delta > self._fc.max_lost_samples:  # more consecutive unusable samples than tolerated
+                c["imu_samples_expected"] += delta
                 self._discontinuity(FAULT_IMPLAUSIBLE, now_s)
-                self._set_reference(s, vals, k)
+                self._set_reference(s, vals, k, now_s)
             return
         lost = 0 if virtual else delta - 1
+        c["imu_samples_expected"] += lost + 1
         if lost:
             c["imu_samples_lost"] += lost - self._bad_run
         if lost > self._fc.max_lost_samples:
             mon.record_ok(now_s)
             self._discontinuity(FAULT_IMPLAUSIBLE if self._bad_run else FAULT_SAMPLE_LOSS, now_s)
             c["imu_samples_valid"] += 1
-            self._set_reference(s, vals, k)
+            self._set_reference(s, vals, k, now_s)
             return
         if self._stripper is not None:
             acc = self._ref_acc_g
