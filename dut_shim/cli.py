@@ -5,8 +5,9 @@
 The configuration is JSON as written by ``ShimConfig.to_dict()`` (the bench writes it) or a
 small TOML file with the same keys (top-level keys plus ``[alignment]``, ``[faults]``,
 ``[dither]`` tables). A bad configuration or a bus that cannot be opened gives one line on
-stderr and exit status 2. SIGINT or SIGTERM stops the loop cleanly: one summary line on stderr,
-exit status 0.
+stderr and exit status 2. SIGINT or SIGTERM, at any time (start-up, run, finalisation), stops
+cleanly: one line on stderr, exit status 130 (SIGINT) or 143 (SIGTERM); the summary file, written
+atomically (temporary file + rename), then says ``"interrupted": true`` and names the signal.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import logging
 import json
+import math
 import os
 import signal
 import sys
@@ -81,8 +83,83 @@ def read_config(path: Path):
         raise ConfigError(f"{path}: {err}") from err
 
 
+class _Interrupted(BaseException):
+    """A signal during start-up (raised from the handler: imports and bus set-up cannot poll)."""
+
+
+class _Signals:
+    """SIGINT/SIGTERM over the whole life: start-up raises, the run stops the loop, finalisation defers."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.phase = "start-up"
+        self.stop = threading.Event()
+
+    def __call__(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+        self.stop.set()
+        if self.phase == "start-up":
+            raise _Interrupted(signum)
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum is not None else ""
+
+    @property
+    def status(self) -> int:
+        return 128 + self.signum if self.signum is not None else 0
+
+
+def write_summary(path: Path, report: dict) -> None:
+    """Write the summary JSON atomically: a temporary file in the same directory, then os.replace."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(json.dumps(report, indent=2) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    sigs = _Signals()
+    old = {s: signal.signal(s, sigs) for s in (signal.SIGINT, signal.SIGTERM)}
+    args = None
+    try:
+        args = build_parser().parse_args(argv)
+        return _main(args, sigs)
+    except _Interrupted:
+        sigs.phase = "final"
+        if args is not None and args.summary is not None:
+            try:
+                write_summary(args.summary, {"interrupted": True, "signal": sigs.name, "complete": False,
+                                             "phase": "start-up"})
+            except OSError:
+                pass  # the one line below says what happened
+        print(f"{PROG}: interrupted by {sigs.name} during start-up", file=sys.stderr)
+        return sigs.status
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _main(args: argparse.Namespace, sigs: _Signals) -> int:
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"{PROG}: --duration must be a finite number of seconds > 0, got {args.duration!r}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        print(f"{PROG}: --speed must be > 0, got {args.speed!r}", file=sys.stderr)
+        return 2
+    if args.summary is not None and (args.summary.is_dir() or not args.summary.parent.is_dir()):
+        print(f"{PROG}: --summary {args.summary}: not a file in an existing directory", file=sys.stderr)
+        return 2
     # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
     logging.getLogger("can").addHandler(logging.NullHandler())
     logging.getLogger("can").propagate = False
@@ -90,12 +167,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import dbc
     from dut_shim.config import ConfigError
-    from dut_shim.runner import run_on_bus
+    from dut_shim.runner import RunSummary, run_on_bus
     from dut_shim.shim import Shim
 
-    if not args.speed > 0:
-        print(f"{PROG}: --speed must be > 0, got {args.speed!r}", file=sys.stderr)
-        return 2
     try:
         config = read_config(args.config)
         contract = dbc.load(args.layout or ("fd" if args.fd else "classic"))
@@ -105,7 +179,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, dbc.DbcError) as err:
         print(f"{PROG}: {err}", file=sys.stderr)
         return 2
-    kwargs = {"receive_own_messages": False}
+    # only the IMU's frames reach the process: filtered in the kernel where the interface can
+    # (SocketCAN), else by python-can; a flood on other IDs then costs the shim nothing
+    filters = [{"can_id": fid, "can_mask": 0x1FFFFFFF if ext else 0x7FF, "extended": ext}
+               for fid, ext in shim.receive_ids]
+    kwargs = {"receive_own_messages": False, "can_filters": filters}
     if args.interface is not None:
         kwargs["interface"] = args.interface
     if args.channel is not None:
@@ -119,12 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # python-can raises CanError, OSError, ValueError, ImportError... per interface
         print(f"{PROG}: cannot open {args.interface} channel {args.channel}: {err}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    summary = RunSummary()
+    status = 0
     try:
         if args.ready_file is not None:
             try:
@@ -134,24 +208,36 @@ def main(argv: list[str] | None = None) -> int:
             except OSError as err:
                 print(f"{PROG}: --ready-file {args.ready_file}: cannot write: {err.strerror or err}", file=sys.stderr)
                 return 2
-        summary = run_on_bus(shim, bus, stop_event=stop, duration_s=args.duration, speed=args.speed)
+        sigs.phase = "run"
+        if not sigs.stop.is_set():
+            run_on_bus(shim, bus, stop_event=sigs.stop, duration_s=args.duration, speed=args.speed, summary=summary)
     except can.CanError as err:
         print(f"{PROG}: bus error on {args.interface} channel {args.channel}: {err}", file=sys.stderr)
-        return 2
+        status = 2
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        sigs.phase = "final"
         bus.shutdown()
-    print(f"{PROG}: {summary.line(shim)}", file=sys.stderr)
     if args.summary is not None:
-        report = {"counters": dict(shim.counters), "state": shim.state.name.lower(), "fault_bits": shim.fault_bits,
-                  "streams": {k: getattr(v, "name", str(v)) for k, v in shim.stream_states.items()}}
-        try:
-            args.summary.write_text(json.dumps(report, indent=2) + "\n")
-        except OSError as err:
-            print(f"{PROG}: --summary {args.summary}: cannot write: {err.strerror or err}", file=sys.stderr)
-            return 2
-    return 0
+        while True:  # a signal during the write: write again, marked interrupted
+            interrupted = sigs.signum
+            report = {"counters": dict(shim.counters), "state": shim.state.name.lower(), "fault_bits": shim.fault_bits,
+                      "streams": {k: getattr(v, "name", str(v)) for k, v in shim.stream_states.items()},
+                      **summary.as_dict(),
+                      "interrupted": interrupted is not None, "signal": sigs.name or None,
+                      "complete": interrupted is None and status == 0}
+            try:
+                write_summary(args.summary, report)
+            except OSError as err:
+                print(f"{PROG}: --summary {args.summary}: cannot write: {err.strerror or err}", file=sys.stderr)
+                return 2
+            if sigs.signum == interrupted:
+                break
+    if sigs.signum is not None:
+        print(f"{PROG}: stopped by {sigs.name}: {summary.line(shim)}", file=sys.stderr)
+        return sigs.status
+    if status == 0:
+        print(f"{PROG}: {summary.line(shim)}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":

@@ -5,17 +5,47 @@ Absolute deadlines on an injectable monotonic clock: the tick is due every IMU s
 late each tick ran. ``speed`` scales the shim's time for runs paced faster than real time: the
 shim sees ``now_s = speed * (clock() - t0)`` and ticks every ``dt / speed`` of real time, so its
 deadlines and timeouts stay in IMU-time units.
+
+Receive budget (the DUT keeps its tick under any bus load): between two ticks the loop reads at
+most ``budget`` frames (:func:`receive_budget`), and the drain before a tick stops half a period
+after the tick was due, so a flood can delay a tick by at most the time of ``budget`` frames or
+half a period. A tick whose budget ran out while frames were still waiting is *overloaded*: it is
+counted (``RunSummary.overload_ticks``, the shim's ``overload_ticks``) and enters the IMU
+stream's E2E window as an ERROR (``Shim.note_overload``), so a sustained overload makes the
+stream INVALID and, after ``faults.max_invalid_s``, the alignment FAULT (FaultImuInvalid, plus
+FaultTimeout when no sample gets through). The frame read to find out is kept for the next
+tick, never dropped. The stop event and the duration are checked between any two frames.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import can
 
 from dut_shim.shim import Shim
+
+JITTER_FACTOR = 2.0
+"""The budget covers two sample periods' worth of traffic in one tick: a tick that ran one period
+late, or a sender whose frames of consecutive samples bunch up, still reads everything."""
+
+LATE_BIN_S = 50e-6
+"""Resolution of the tick-lateness histogram behind ``late_p99_s``."""
+_LATE_BINS = 40_000  # 2 s of 50 us bins; later ticks fall in the last bin (late_max_s is exact)
+
+
+def receive_budget(shim: Shim) -> int:
+    """Frames the loop reads per tick: JITTER_FACTOR x the traffic one tick may legitimately see.
+
+    That traffic is one sample's frames, the status stream's share of a period, and the error
+    frames the E2E supervision tolerates per good sample (``faults.e2e_max_error_ratio``): for
+    the classic layout at the defaults 2 x (6 + 0.1 + 2) = 17 frames.
+    """
+    per_tick = shim.frames_per_sample + shim.status_frames_per_sample + shim.config.faults.e2e_max_error_ratio
+    return max(2, math.ceil(JITTER_FACTOR * per_tick))
 
 
 @dataclass
@@ -29,76 +59,161 @@ class RunSummary:
     max_lag_s: float = 0.0
     skipped_ticks: int = 0
     duration_s: float = 0.0
+    overload_ticks: int = 0
+    budget_frames: int = 0
+    period_s: float = 0.0
+    stopped_by: str = "end"  # "end" (duration or stop event), "duration", "stop"
+    _late_hist: list = field(default_factory=lambda: [0] * (_LATE_BINS + 1), repr=False)
+
+    def _note_lag(self, lag_s: float) -> None:
+        if lag_s > self.max_lag_s:
+            self.max_lag_s = lag_s
+        if lag_s > self.period_s:
+            self.late_ticks += 1
+        i = int(lag_s / LATE_BIN_S) if lag_s > 0 else 0
+        self._late_hist[i if i < _LATE_BINS else _LATE_BINS] += 1
+
+    @property
+    def late_max_s(self) -> float:
+        return self.max_lag_s
+
+    @property
+    def late_p99_s(self) -> float:
+        """99th percentile of the tick lateness (upper edge of its 50 us bin; late_max_s above 2 s)."""
+        n = sum(self._late_hist)
+        if n == 0:
+            return 0.0
+        need = math.ceil(0.99 * n)
+        acc = 0
+        for i, c in enumerate(self._late_hist):
+            acc += c
+            if acc >= need:
+                return self.max_lag_s if i == _LATE_BINS else min((i + 1) * LATE_BIN_S, self.max_lag_s)
+        return self.max_lag_s
+
+    @property
+    def tick_rate_hz(self) -> float:
+        return self.ticks / self.duration_s if self.duration_s > 0 else 0.0
+
+    def as_dict(self) -> dict:
+        """The loop's figures for the summary file (real seconds; rates in ticks per real second)."""
+        return {"ticks": self.ticks, "duration_s": self.duration_s, "tick_rate_hz": self.tick_rate_hz,
+                "nominal_tick_hz": 1.0 / self.period_s if self.period_s else 0.0,
+                "late_ticks": self.late_ticks, "late_max_s": self.late_max_s, "late_p99_s": self.late_p99_s,
+                "skipped_ticks": self.skipped_ticks, "overload_ticks": self.overload_ticks,
+                "budget_frames": self.budget_frames, "frames_received": self.frames_received,
+                "frames_sent": self.frames_sent}
 
     def line(self, shim: Shim) -> str:
         c = shim.counters
         return (f"state={shim.state.name} ran {self.duration_s:.1f} s, {self.ticks} ticks "
-                f"({self.late_ticks} late, max lag {self.max_lag_s * 1e3:.2f} ms), "
+                f"({self.late_ticks} late, max lag {self.max_lag_s * 1e3:.2f} ms, {self.overload_ticks} overloaded), "
                 f"received {self.frames_received} frames ({c['imu_samples_valid']} IMU samples valid, "
                 f"{c['imu_samples_lost']} lost, {c['crc_errors']} CRC errors, {c['implausible']} implausible), "
                 f"sent {self.frames_sent} INS frames")
 
 
 def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None = None, stop_event=None,
-               duration_s: float | None = None, speed: float = 1.0) -> RunSummary:
+               duration_s: float | None = None, speed: float = 1.0, budget: int | None = None,
+               sleep: Callable[[float], None] | None = None, summary: RunSummary | None = None) -> RunSummary:
     """Run the shim on ``bus`` until ``stop_event.is_set()`` or ``duration_s`` (real seconds) elapses.
 
     Frames returned by ``shim.tick`` are sent on ``bus`` unless the shim has its own ``tx_bus``
-    (which then already sent them). Returns a :class:`RunSummary`.
+    (which then already sent them). ``budget``: frames per tick (default :func:`receive_budget`).
+    ``sleep`` waits while the budget is spent (default: the stop event's wait, else time.sleep).
+    ``summary``: a RunSummary to fill in place (a caller interrupted mid-run still has the figures).
     """
     if not speed > 0:
         raise ValueError(f"speed must be > 0, got {speed!r}")
     clock = clock or time.monotonic
+    if sleep is None:
+        sleep = stop_event.wait if stop_event is not None else time.sleep
     period = shim.dt / speed
-    summary = RunSummary()
+    budget = receive_budget(shim) if budget is None else int(budget)
+    if budget < 1:
+        raise ValueError(f"budget must be >= 1, got {budget!r}")
+    summary = summary if summary is not None else RunSummary()
+    summary.budget_frames, summary.period_s = budget, period
     t0 = clock()
     due = t0
     end = None if duration_s is None else t0 + duration_s
     send_here = shim.tx_bus is None
-    while True:
-        if stop_event is not None and stop_event.is_set():
-            break
-        now = clock()
-        if end is not None and now >= end:
-            break
-        if now < due:
-            msg = bus.recv(timeout=min(due - now, 0.05))
-            if msg is not None:
-                summary.frames_received += 1
-                shim.on_frame(msg, speed * (clock() - t0))
-            continue
-        # drain what is already queued before the tick, so the tick sees every frame received so far
+    carry: can.Message | None = None  # read past the budget: the next tick's first frame
+    used = 0  # frames read for the coming tick
+    overloaded = False
+
+    def take(msg: can.Message) -> None:
+        summary.frames_received += 1
+        shim.on_frame(msg, speed * (clock() - t0))
+
+    try:
         while True:
-            msg = bus.recv(timeout=0.0)
-            if msg is None:
+            if stop_event is not None and stop_event.is_set():
+                summary.stopped_by = "stop"
                 break
-            summary.frames_received += 1
-            shim.on_frame(msg, speed * (clock() - t0))
-        now = clock()
-        lag = now - due
-        if lag > summary.max_lag_s:
-            summary.max_lag_s = lag
-        if lag > period:
-            summary.late_ticks += 1
-        frames = shim.tick(speed * (now - t0))
-        summary.ticks += 1
-        if send_here:
-            for f in frames:
-                try:
-                    bus.send(f, timeout=0.01)
-                except can.CanError:
+            now = clock()
+            if end is not None and now >= end:
+                summary.stopped_by = "duration"
+                break
+            if now < due:
+                if carry is not None:
+                    take(carry)
+                    carry = None
+                    used += 1
+                    continue
+                if used < budget:
+                    msg = bus.recv(timeout=min(due - now, 0.05))
+                    if msg is not None:
+                        used += 1
+                        take(msg)
+                    continue
+                if not overloaded:  # the budget is spent: is anything still waiting?
+                    carry = bus.recv(timeout=0.0)
+                    overloaded = carry is not None
+                sleep(min(due - now, 0.05))
+                continue
+            # drain what is already queued before the tick, within the budget and half a period
+            cap = due + 0.5 * period
+            while used < budget:
+                if carry is not None:
+                    msg, carry = carry, None
+                else:
+                    msg = bus.recv(timeout=0.0)
+                if msg is None:
+                    break
+                used += 1
+                take(msg)
+                if clock() >= cap:
+                    break
+            if not overloaded and carry is None:
+                carry = bus.recv(timeout=0.0) if used >= budget or clock() >= cap else None
+                overloaded = carry is not None
+            now = clock()
+            summary._note_lag(now - due)
+            if overloaded:
+                summary.overload_ticks += 1
+                shim.note_overload()
+            used, overloaded = 0, False
+            frames = shim.tick(speed * (now - t0))
+            summary.ticks += 1
+            if send_here:
+                for f in frames:
                     try:
                         bus.send(f, timeout=0.01)
                     except can.CanError:
-                        shim.counters["ins_send_failed"] += 1
-                        continue
-                summary.frames_sent += 1
-        else:
-            summary.frames_sent += len(frames)
-        due += period
-        if now - due > 10 * period:  # far behind (suspended?): skip the missed ticks, keep the grid
-            missed = int((now - due) / period)
-            summary.skipped_ticks += missed
-            due += missed * period
-    summary.duration_s = clock() - t0
+                        try:
+                            bus.send(f, timeout=0.01)
+                        except can.CanError:
+                            shim.counters["ins_send_failed"] += 1
+                            continue
+                    summary.frames_sent += 1
+            else:
+                summary.frames_sent += len(frames)
+            due += period
+            if now - due > 10 * period:  # far behind (suspended?): skip the missed ticks, keep the grid
+                missed = int((now - due) / period)
+                summary.skipped_ticks += missed
+                due += missed * period
+    finally:
+        summary.duration_s = clock() - t0
     return summary

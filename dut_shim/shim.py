@@ -259,6 +259,26 @@ class Shim:
         """(w_E_c, w_N_c, v_E, v_N) of the fine loop's last step."""
         return self.alignment.diag()
 
+    @property
+    def frames_per_sample(self) -> int:
+        """Frames of stream imu_sample that carry one sample."""
+        return len(self._imu_tables)
+
+    @property
+    def status_frames_per_sample(self) -> float:
+        """IMU_STATUS frames per sample period (its cycle time from the DBC)."""
+        return len(self.contract.stream_messages(IMU_STATUS)) * self.dt / self._mon_status.period_s
+
+    @property
+    def receive_ids(self) -> list[tuple[int, bool]]:
+        """(frame ID, extended) of every message the shim reads: the IMU's sample and status frames."""
+        return [(m.frame_id, m.is_extended_id) for st in (IMU_SAMPLE, IMU_STATUS) for m in self.contract.stream_messages(st)]
+
+    def note_overload(self) -> None:
+        """The receiver could not read all that arrived before this tick: an E2E error for the check."""
+        self.counters["overload_ticks"] += 1
+        self._mon_imu.record_overload()
+
     def reset(self) -> None:
         """Operator reset: leave FAULT (or any state) and start a fresh alignment at the next sample."""
         self._restart_alignment()
