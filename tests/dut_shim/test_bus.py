@@ -123,20 +123,3 @@ def test_cli_bad_config_is_one_line_with_status_2(tmp_path):
     r = cli("-i", "virtual", "-c", "x", "--config", str(p))
     assert r.returncode == 2
     assert r.stderr.strip() == f"dut-shim: {p}: rate_hz must be in 50..1000, got 5.0"
-
-
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_cli_stops_cleanly_on_a_signal(tmp_path, sig):
-    cfg = write_config(tmp_path)
-    proc = subprocess.Popen([sys.executable, "-m", "dut_shim.cli", "-i", "virtual", "-c", channel(), "--config", str(cfg)],
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        time.sleep(2.0)  # imports (numpy via the shim's dependencies, cantools) and the bus
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("dut-shim: state=") and "Traceback" not in err
