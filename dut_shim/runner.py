@@ -7,9 +7,12 @@ shim sees ``now_s = speed * (clock() - t0)`` and ticks every ``dt / speed`` of r
 deadlines and timeouts stay in IMU-time units.
 
 Receive budget (the DUT keeps its tick under any bus load): between two ticks the loop reads at
-most ``budget`` frames (:func:`receive_budget`), and the drain before a tick stops half a period
-after the tick was due, so a flood can delay a tick by at most the time of ``budget`` frames or
-half a period. A tick whose budget ran out while frames were still waiting is *overloaded*: it is
+most ``budget`` frames (:func:`receive_budget`; a tick that comes n periods after the previous
+one, because the host delayed the process, may read n budgets, up to CATCH_UP_PERIODS), and the
+drain before a tick reads for at most half a period (``capped_ticks`` when it had to stop: the
+host is slow, the rest waits for the next tick). So a flood delays a tick by at most the time of
+its budget or half a period. A tick whose budget ran out while frames were still waiting is
+*overloaded* (the bus carried more than twice the traffic the DUT expects): it is
 counted (``RunSummary.overload_ticks``, the shim's ``overload_ticks``) and enters the IMU
 stream's E2E window as an ERROR (``Shim.note_overload``), so a sustained overload makes the
 stream INVALID and, after ``faults.max_invalid_s``, the alignment FAULT (FaultImuInvalid, plus
@@ -31,6 +34,10 @@ from dut_shim.shim import Shim
 JITTER_FACTOR = 2.0
 """The budget covers two sample periods' worth of traffic in one tick: a tick that ran one period
 late, or a sender whose frames of consecutive samples bunch up, still reads everything."""
+
+CATCH_UP_PERIODS = 10.0
+"""A tick that runs n periods after the previous one may read n budgets (at most this many): the
+host, not the bus, delayed it, and the frames of the missed periods are in the queue."""
 
 LATE_BIN_S = 50e-6
 """Resolution of the tick-lateness histogram behind ``late_p99_s``."""
@@ -60,6 +67,7 @@ class RunSummary:
     skipped_ticks: int = 0
     duration_s: float = 0.0
     overload_ticks: int = 0
+    capped_ticks: int = 0
     budget_frames: int = 0
     period_s: float = 0.0
     stopped_by: str = "end"  # "end" (duration or stop event), "duration", "stop"
@@ -101,6 +109,7 @@ class RunSummary:
                 "nominal_tick_hz": 1.0 / self.period_s if self.period_s else 0.0,
                 "late_ticks": self.late_ticks, "late_max_s": self.late_max_s, "late_p99_s": self.late_p99_s,
                 "skipped_ticks": self.skipped_ticks, "overload_ticks": self.overload_ticks,
+                "capped_ticks": self.capped_ticks,
                 "budget_frames": self.budget_frames, "frames_received": self.frames_received,
                 "frames_sent": self.frames_sent}
 
@@ -136,6 +145,7 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
     summary.budget_frames, summary.period_s = budget, period
     t0 = clock()
     due = t0
+    t_prev = t0 - period  # when the previous tick ran
     end = None if duration_s is None else t0 + duration_s
     send_here = shim.tx_bus is None
     carry: can.Message | None = None  # read past the budget: the next tick's first frame
@@ -172,9 +182,14 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                     overloaded = carry is not None
                 sleep(min(due - now, 0.05))
                 continue
-            # drain what is already queued before the tick, within the budget and half a period
-            cap = due + 0.5 * period
-            while used < budget:
+            # drain what is already queued before the tick: within the budget, scaled up for a
+            # tick that comes late (the frames of the periods it missed are legitimately queued),
+            # and within half a period of reading
+            late_periods = (now - t_prev) / period
+            limit = budget * int(min(max(late_periods, 1.0), CATCH_UP_PERIODS))  # whole periods since the last tick
+            cap = now + 0.5 * period
+            capped = False
+            while used < limit:
                 if carry is not None:
                     msg, carry = carry, None
                 else:
@@ -184,9 +199,12 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                 used += 1
                 take(msg)
                 if clock() >= cap:
+                    capped = True
                     break
-            if not overloaded and carry is None:
-                carry = bus.recv(timeout=0.0) if used >= budget or clock() >= cap else None
+            if capped:
+                summary.capped_ticks += 1  # the host is slow, not the bus busy: what is left waits for the next tick
+            elif not overloaded and carry is None and used >= limit:
+                carry = bus.recv(timeout=0.0)
                 overloaded = carry is not None
             now = clock()
             summary._note_lag(now - due)
@@ -194,6 +212,7 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                 summary.overload_ticks += 1
                 shim.note_overload()
             used, overloaded = 0, False
+            t_prev = now
             frames = shim.tick(speed * (now - t0))
             summary.ticks += 1
             if send_here:
