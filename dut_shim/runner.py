@@ -6,12 +6,12 @@ late each tick ran. ``speed`` scales the shim's time for runs paced faster than 
 shim sees ``now_s = speed * (clock() - t0)`` and ticks every ``dt / speed`` of real time, so its
 deadlines and timeouts stay in IMU-time units.
 
-Receive budget (the DUT keeps its tick under any bus load): between two ticks the loop reads at
-most ``budget`` frames (:func:`receive_budget`; a tick that comes n periods after the previous
-one, because the host delayed the process, may read n budgets, up to CATCH_UP_PERIODS), and the
-drain before a tick reads for at most half a period (``capped_ticks`` when it had to stop: the
-host is slow, the rest waits for the next tick). So a flood delays a tick by at most the time of
-its budget or half a period. A tick whose budget ran out while frames were still waiting is
+Receive budget (the DUT keeps its tick under any bus load): the loop reads frames against a
+token bucket that refills at ``budget`` frames per tick period (:func:`receive_budget`) and holds
+at most :func:`bucket_depth` of them (sender bursts and the DUT's own catch-up after the host
+held it up), and the drain before a tick reads for at most half a period (``capped_ticks`` when
+it had to stop: the host is slow, the rest waits for the next tick). So a flood delays a tick by
+at most half a period. A tick before which the budget ran out while frames were still waiting is
 *overloaded* (the bus carried more than twice the traffic the DUT expects): it is
 counted (``RunSummary.overload_ticks``, the shim's ``overload_ticks``) and enters the IMU
 stream's E2E window as an ERROR (``Shim.note_overload``), so a sustained overload makes the
@@ -35,9 +35,6 @@ JITTER_FACTOR = 2.0
 """The budget covers two sample periods' worth of traffic in one tick: a tick that ran one period
 late, or a sender whose frames of consecutive samples bunch up, still reads everything."""
 
-CATCH_UP_PERIODS = 10.0
-"""A tick that runs n periods after the previous one may read n budgets (at most this many): the
-host, not the bus, delayed it, and the frames of the missed periods are in the queue."""
 
 LATE_BIN_S = 50e-6
 """Resolution of the tick-lateness histogram behind ``late_p99_s``."""
@@ -53,6 +50,19 @@ def receive_budget(shim: Shim) -> int:
     """
     per_tick = shim.frames_per_sample + shim.status_frames_per_sample + shim.config.faults.e2e_max_error_ratio
     return max(2, math.ceil(JITTER_FACTOR * per_tick))
+
+
+def bucket_depth(shim: Shim, budget: int) -> float:
+    """Frames the budget may save up: ``faults.max_invalid_s`` (at least 10 periods) of budgets.
+
+    The budget is a token bucket refilled at ``budget`` frames per period. A sender that was held
+    up (the host is shared) sends its backlog in a burst, and a DUT that was held up finds the
+    backlog in its queue; both are legitimate, and an outage of up to ``max_invalid_s`` is one
+    the DUT tolerates anyway (it holds the samples), so the bucket holds that much. A flood
+    empties it within a few periods and is then overload.
+    """
+    periods = max(10.0, shim.config.faults.max_invalid_s / shim.dt)
+    return budget * periods
 
 
 @dataclass
@@ -143,18 +153,41 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
         raise ValueError(f"budget must be >= 1, got {budget!r}")
     summary = summary if summary is not None else RunSummary()
     summary.budget_frames, summary.period_s = budget, period
+    depth = bucket_depth(shim, budget)
+    rate = budget / period  # tokens (frames) per real second
     t0 = clock()
     due = t0
-    t_prev = t0 - period  # when the previous tick ran
     end = None if duration_s is None else t0 + duration_s
     send_here = shim.tx_bus is None
     carry: can.Message | None = None  # read past the budget: the next tick's first frame
-    used = 0  # frames read for the coming tick
+    tokens = float(budget)
+    t_fill = t0
     overloaded = False
 
     def take(msg: can.Message) -> None:
         summary.frames_received += 1
         shim.on_frame(msg, speed * (clock() - t0))
+
+    def refill(now: float) -> None:
+        nonlocal tokens, t_fill
+        tokens = min(depth, tokens + (now - t_fill) * rate)
+        t_fill = now
+
+    def next_frame(timeout: float):
+        """The next frame if the budget allows one (None: none waiting, or the budget is spent)."""
+        nonlocal tokens, carry, overloaded
+        if tokens < 1.0:
+            if not overloaded and carry is None:  # the budget is spent: is anything still waiting?
+                carry = bus.recv(timeout=0.0)
+                overloaded = carry is not None
+            return None
+        if carry is not None:
+            msg, carry = carry, None
+        else:
+            msg = bus.recv(timeout=timeout)
+        if msg is not None:
+            tokens -= 1.0
+        return msg
 
     try:
         while True:
@@ -165,54 +198,29 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
             if end is not None and now >= end:
                 summary.stopped_by = "duration"
                 break
+            refill(now)
             if now < due:
-                if carry is not None:
-                    take(carry)
-                    carry = None
-                    used += 1
+                if tokens < 1.0:
+                    next_frame(0.0)
+                    sleep(min(due - now, (1.0 - tokens) / rate, 0.05))
                     continue
-                if used < budget:
-                    msg = bus.recv(timeout=min(due - now, 0.05))
-                    if msg is not None:
-                        used += 1
-                        take(msg)
-                    continue
-                if not overloaded:  # the budget is spent: is anything still waiting?
-                    carry = bus.recv(timeout=0.0)
-                    overloaded = carry is not None
-                sleep(min(due - now, 0.05))
+                msg = next_frame(min(due - now, 0.05))
+                if msg is not None:
+                    take(msg)
                 continue
-            # drain what is already queued before the tick: within the budget, scaled up for a
-            # tick that comes late (the frames of the periods it missed are legitimately queued),
-            # and within half a period of reading
-            late_periods = (now - t_prev) / period
-            limit = budget * int(min(max(late_periods, 1.0), CATCH_UP_PERIODS))  # whole periods since the last tick
+            # drain what is already queued before the tick, within the budget and half a period
             cap = now + 0.5 * period
-            capped = False
-            while used < limit:
-                if carry is not None:
-                    msg, carry = carry, None
-                else:
-                    msg = bus.recv(timeout=0.0)
-                if msg is None:
-                    break
-                used += 1
+            while (msg := next_frame(0.0)) is not None:
                 take(msg)
                 if clock() >= cap:
-                    capped = True
+                    summary.capped_ticks += 1  # the host is slow, not the bus busy: the rest waits
                     break
-            if capped:
-                summary.capped_ticks += 1  # the host is slow, not the bus busy: what is left waits for the next tick
-            elif not overloaded and carry is None and used >= limit:
-                carry = bus.recv(timeout=0.0)
-                overloaded = carry is not None
             now = clock()
             summary._note_lag(now - due)
             if overloaded:
                 summary.overload_ticks += 1
                 shim.note_overload()
-            used, overloaded = 0, False
-            t_prev = now
+            overloaded = False
             frames = shim.tick(speed * (now - t0))
             summary.ticks += 1
             if send_here:

@@ -90,7 +90,8 @@ def test_a_flood_on_the_imu_ids_keeps_the_tick_honours_the_duration_and_faults()
     assert rate >= 0.9 * min(RATE, base_hz), (rate, base_hz)
     # every tick was overloaded (the queue never empties) and counted as such
     assert summ.overload_ticks >= summ.ticks - 1 and s.counters["overload_ticks"] == summ.overload_ticks
-    assert summ.frames_received <= summ.budget_frames * (summ.ticks + 1)
+    # the token bucket starts with one budget and refills one budget per period
+    assert summ.frames_received <= summ.budget_frames * (summ.ticks + 2)
     # nothing usable arrived: never VALID, never ALIGNED, and the INS state kept being published
     # on the receive clock (INS_STATE is 0x200)
     assert s.stream_states["imu_sample"] is not StreamState.VALID and s.state is not AlignState.ALIGNED
@@ -117,6 +118,35 @@ def test_a_flood_during_an_alignment_raises_fault_imu_invalid():
     assert not alive
     assert s.state is AlignState.FAULT and s.fault_bits & FAULT_IMU_INVALID
     assert s.counters["overload_ticks"] > 0
+
+
+class BurstBus(EndlessBus):
+    """Quiet, except for one burst of ``n`` frames queued at once ``at_s`` into the run (a sender
+    that was held up by the host sends its backlog)."""
+
+    def __init__(self, n, at_s, **kw):
+        super().__init__(**kw)
+        self.n, self.at_s, self.t0 = n, at_s, time.monotonic()
+
+    def _recv_internal(self, timeout):
+        if self.n > 0 and time.monotonic() - self.t0 >= self.at_s:
+            self.n -= 1
+            return super()._recv_internal(timeout)[0], True
+        if timeout:
+            time.sleep(min(timeout, 0.001))
+        return None, True
+
+
+def test_a_burst_within_the_bucket_is_no_overload_a_longer_one_is():
+    # The bucket holds max_invalid_s / dt = 50 budgets (850 frames): a backlog of 40 samples' frames
+    # (240, a sender held up for 0.4 s) is read at once, no overload; 5,000 frames at once are more
+    # than the bucket can hold, and the ticks during which it ran dry are overloaded.
+    s = shim()
+    summ, _, alive = run_in_thread(lambda: run_on_bus(s, BurstBus(240, 0.3), duration_s=1.0), 6.0)
+    assert not alive and summ.overload_ticks == 0 and summ.frames_received == 240
+    s = shim()
+    summ, _, alive = run_in_thread(lambda: run_on_bus(s, BurstBus(5000, 0.3), duration_s=1.0), 6.0)
+    assert not alive and summ.overload_ticks > 0
 
 
 def test_the_stop_event_ends_a_flooded_loop_promptly():

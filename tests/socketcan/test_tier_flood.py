@@ -99,10 +99,14 @@ bus = can.Bus(interface="socketcan", channel=ch, can_filters=[{"can_id": 0x200, 
 open(sys.argv[4], "w").close()
 while True:
     m = bus.recv(1.0)
-    if m is None:
+    if m is None or m.is_error_frame or m.is_extended_id or m.arbitration_id != 0x200:
         continue
     r = chk.check(m)
-    if r.signals is not None and r.signals["AlignState"] >= want_state and (want_bit == "-" or r.signals[want_bit]):
+    sig = r.signals or {}
+    if "AlignState" not in sig:
+        print("not an INS_STATE:", r.status, m, sig, file=sys.stderr)
+        continue
+    if sig["AlignState"] >= want_state and (want_bit == "-" or sig[want_bit]):
         print(r.signals["AlignState"], flush=True)
         break
 """
