@@ -1,8 +1,9 @@
 """The shim's loop on a real bus (for a process of its own): receive, check, tick, send.
 
 Absolute deadlines on an injectable monotonic clock: the tick is due every IMU sample period
-(``due += period``), the loop waits in ``bus.recv`` only for the remainder, and measures how
-late each tick ran. ``speed`` scales the shim's time for runs paced faster than real time: the
+(``due += period``); the loop sleeps until then (a stop event wakes it), reads what the kernel
+queued since the last tick, ticks, and measures how late each tick ran. Frames are stamped with
+the time they are read, so the receive clock has the tick's resolution. ``speed`` scales the shim's time for runs paced faster than real time: the
 shim sees ``now_s = speed * (clock() - t0)`` and ticks every ``dt / speed`` of real time, so its
 deadlines and timeouts stay in IMU-time units.
 
@@ -200,13 +201,9 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                 break
             refill(now)
             if now < due:
-                if tokens < 1.0:
-                    next_frame(0.0)
-                    sleep(min(due - now, (1.0 - tokens) / rate, 0.05))
-                    continue
-                msg = next_frame(min(due - now, 0.05))
-                if msg is not None:
-                    take(msg)
+                # the receiver works on its tick, as an ECU task polls its CAN FIFO: frames wait in
+                # the kernel's queue until then (one wake-up per tick, whatever the bus load)
+                sleep(min(due - now, 0.05))
                 continue
             # drain what is already queued before the tick, within the budget and half a period
             cap = now + 0.5 * period

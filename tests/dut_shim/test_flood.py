@@ -88,8 +88,10 @@ def test_a_flood_on_the_imu_ids_keeps_the_tick_honours_the_duration_and_faults()
     rate = summ.ticks / summ.duration_s
     # at least 90 % of what this host ticks with a quiet bus (measured above), and of nominal if it can
     assert rate >= 0.9 * min(RATE, base_hz), (rate, base_hz)
-    # every tick was overloaded (the queue never empties) and counted as such
-    assert summ.overload_ticks >= summ.ticks - 1 and s.counters["overload_ticks"] == summ.overload_ticks
+    # every tick that ran on time was overloaded (the queue never empties) and counted as such; a
+    # late tick has the tokens of the time it missed and may stop at its half-period cap instead
+    assert summ.overload_ticks + summ.late_ticks + summ.capped_ticks >= summ.ticks - 1
+    assert summ.overload_ticks > summ.ticks / 2 and s.counters["overload_ticks"] == summ.overload_ticks
     # the token bucket starts with one budget and refills one budget per period
     assert summ.frames_received <= summ.budget_frames * (summ.ticks + 2)
     # nothing usable arrived: never VALID, never ALIGNED, and the INS state kept being published
