@@ -81,6 +81,7 @@ class RunSummary:
     capped_ticks: int = 0
     budget_frames: int = 0
     period_s: float = 0.0
+    cpu_s: float = 0.0  # process CPU time during the loop
     stopped_by: str = "end"  # "end" (duration or stop event), "duration", "stop"
     _late_hist: list = field(default_factory=lambda: [0] * (_LATE_BINS + 1), repr=False)
 
@@ -120,7 +121,7 @@ class RunSummary:
                 "nominal_tick_hz": 1.0 / self.period_s if self.period_s else 0.0,
                 "late_ticks": self.late_ticks, "late_max_s": self.late_max_s, "late_p99_s": self.late_p99_s,
                 "skipped_ticks": self.skipped_ticks, "overload_ticks": self.overload_ticks,
-                "capped_ticks": self.capped_ticks,
+                "capped_ticks": self.capped_ticks, "cpu_s": self.cpu_s,
                 "budget_frames": self.budget_frames, "frames_received": self.frames_received,
                 "frames_sent": self.frames_sent}
 
@@ -140,14 +141,14 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
 
     Frames returned by ``shim.tick`` are sent on ``bus`` unless the shim has its own ``tx_bus``
     (which then already sent them). ``budget``: frames per tick (default :func:`receive_budget`).
-    ``sleep`` waits while the budget is spent (default: the stop event's wait, else time.sleep).
+    ``sleep`` waits for the next tick (default time.sleep; the stop event is looked at on waking).
     ``summary``: a RunSummary to fill in place (a caller interrupted mid-run still has the figures).
     """
     if not speed > 0:
         raise ValueError(f"speed must be > 0, got {speed!r}")
     clock = clock or time.monotonic
-    if sleep is None:
-        sleep = stop_event.wait if stop_event is not None else time.sleep
+    if sleep is None:  # a signal handler's stop is seen at the next wake-up, within one tick period
+        sleep = time.sleep
     period = shim.dt / speed
     budget = receive_budget(shim) if budget is None else int(budget)
     if budget < 1:
@@ -156,6 +157,7 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
     summary.budget_frames, summary.period_s = budget, period
     depth = bucket_depth(shim, budget)
     rate = budget / period  # tokens (frames) per real second
+    cpu0 = time.process_time()
     t0 = clock()
     due = t0
     end = None if duration_s is None else t0 + duration_s
@@ -165,9 +167,11 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
     t_fill = t0
     overloaded = False
 
+    stamp = 0.0  # receive time of the frames of this drain: the tick's (the receiver reads on its tick)
+
     def take(msg: can.Message) -> None:
         summary.frames_received += 1
-        shim.on_frame(msg, speed * (clock() - t0))
+        shim.on_frame(msg, stamp)
 
     def refill(now: float) -> None:
         nonlocal tokens, t_fill
@@ -207,9 +211,12 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                 continue
             # drain what is already queued before the tick, within the budget and half a period
             cap = now + 0.5 * period
+            stamp = speed * (now - t0)
+            n = 0
             while (msg := next_frame(0.0)) is not None:
                 take(msg)
-                if clock() >= cap:
+                n += 1
+                if n % 8 == 0 and clock() >= cap:  # the clock is a system call under user-mode Linux
                     summary.capped_ticks += 1  # the host is slow, not the bus busy: the rest waits
                     break
             now = clock()
@@ -240,4 +247,5 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
                 due += missed * period
     finally:
         summary.duration_s = clock() - t0
+        summary.cpu_s = time.process_time() - cpu0
     return summary
