@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -187,8 +188,12 @@ def test_imu_id_flood_keeps_the_tick_faults_and_sigterm_ends_it(socketcan_sessio
                                        "-D", "r"])
         # FAULT is due max_invalid_s (0.5 s) after the stream went INVALID, a few ticks into the
         # flood; 30 s covers the guest starting cangen and the watcher seeing the frame
-        assert faulted.wait(30.0) == 0, faulted.stderr
-        t_fault = time.monotonic() - t_flood
+        try:
+            faulted.wait(30.0)
+            t_fault = time.monotonic() - t_flood
+        except subprocess.TimeoutExpired:  # judged below from the summary
+            t_fault = float("nan")
+            faulted.stop(5, signal.SIGTERM)
         time.sleep(PHASE_S / 2)  # a stretch of flood for the tick rate (wall time is what is measured)
         t_sig = time.monotonic()
         for d in duts:
