@@ -10,13 +10,32 @@ own constants and its own wire-to-SI mapping. See README.md in this package for 
     frames = shim.tick(now_s)        # once per IMU sample period: due INS frames
 """
 
-from dut_shim.alignment import AlignState, Alignment, coarse_dcm, dcm_from_euler, euler_from_dcm
-from dut_shim.config import AlignmentConfig, ConfigError, DitherConfig, FaultConfig, ShimConfig
-from dut_shim.runner import RunSummary, run_on_bus
-from dut_shim.shim import (
-    FAULT_IMPLAUSIBLE, FAULT_IMU_BIT, FAULT_IMU_INVALID, FAULT_SAMPLE_LOSS, FAULT_TIMEOUT, Shim, fault_names,
-)
-from dut_shim.supervision import StreamState
+# Imported on first use (PEP 562), so that ``dut-shim`` (dut_shim.cli) installs its signal
+# handlers before python-can, cantools and the rest are loaded: a signal during those imports
+# is then handled like any other during start-up.
+_WHERE = {
+    "AlignState": "alignment", "Alignment": "alignment", "coarse_dcm": "alignment", "dcm_from_euler": "alignment",
+    "euler_from_dcm": "alignment", "AlignmentConfig": "config", "ConfigError": "config", "DitherConfig": "config",
+    "FaultConfig": "config", "ShimConfig": "config", "RunSummary": "runner", "run_on_bus": "runner",
+    "FAULT_IMPLAUSIBLE": "shim", "FAULT_IMU_BIT": "shim", "FAULT_IMU_INVALID": "shim", "FAULT_SAMPLE_LOSS": "shim",
+    "FAULT_TIMEOUT": "shim", "Shim": "shim", "fault_names": "shim", "StreamState": "supervision",
+}
+
+
+def __getattr__(name: str):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'dut_shim' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"dut_shim.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_WHERE))
+
 
 __all__ = [
     "AlignState", "Alignment", "AlignmentConfig", "ConfigError", "DitherConfig", "FAULT_IMPLAUSIBLE",

@@ -145,3 +145,11 @@ def test_bad_duration_is_one_line_with_status_2(tmp_path, value):
                         str(write_config(tmp_path)), "--duration", value], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         f"dut-shim: --duration must be a finite number of seconds > 0, got {float(value)!r}"]
+
+
+def test_the_handlers_come_before_the_heavy_imports():
+    # python-can, cantools and numpy take seconds to import in a guest: dut-shim must have its
+    # handlers installed by then, so importing the command's module must not pull them in.
+    code = "import sys, dut_shim.cli; print(sorted(m for m in ('can', 'cantools', 'numpy', 'dbc') if m in sys.modules))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
