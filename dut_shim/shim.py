@@ -20,7 +20,12 @@ Receiving (see README.md in this package for the whole design):
 - Plausibility: a reading whose rate exceeds ``faults.max_rate_rad_s`` or whose specific force
   differs from g by more than ``faults.max_accel_dev_mps2`` is counted, not used, and enters the
   E2E window as an error; the next good sample bridges over it.
-- Each stream has an E2E state machine (supervision.py). Readings are used only while the
+- A forward SampleCounter gap larger than the receive time since the chain's reference allows
+  (plus ``timeout_periods`` dt + ``max_invalid_s`` for queueing) is a counter jump
+  (``counter_jumps``), not a loss: the chain re-references, so ``imu_samples_lost`` never
+  exceeds ``imu_samples_expected`` (the sample indices the chains spanned).
+- Each stream has an E2E state machine (supervision.py); bad-CRC and wrong-length frames beside
+  an intact sample are judged by the error ratio, not as ERROR checks. Readings are used only while the
   ``imu_sample`` stream is VALID; readings that arrive while it is INIT or INVALID are held and
   used in order once it is VALID again (all of them passed CRC, sequence and plausibility
   checks), unless the hold lasts beyond ``faults.max_invalid_s``.
