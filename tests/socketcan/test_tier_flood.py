@@ -6,7 +6,8 @@ only ``vcan0`` is flooded by ``cangen -g 0``. The pair on ``vcan1`` is the contr
 the guest's one CPU and the busy host at the same moment, so "nominal" is the DUT's configured
 rate and the control says what the guest could do at all (measured here: the same unflooded DUT
 ticked anywhere from 61 to 98 Hz of 100 in consecutive 10 s runs on this host). The flooded DUT
-must tick at least 90 % of min(nominal, control):
+must tick at least 90 % of min(nominal, control) (under user-mode Linux divided by the CPU the
+guest charges it for the flood's kernel work, UML_FLOOD_CPU_FACTOR):
 
 1. ``cangen -g 0 -I r -L r -D r`` (random IDs, lengths and data; the kernel filter drops all but
    the few that hit an IMU ID), with ``--duration``, which must end the DUT on time. Before the
@@ -145,9 +146,20 @@ def _watch(session, out: Path, name: str, state: int, bit: str = "-", frame_id: 
     return h
 
 
-def _rate_floor(flooded: dict, control: dict) -> float:
-    """90 % of nominal, or of what the unflooded control DUT managed at the same time."""
-    return TICK_SHARE * min(flooded["nominal_tick_hz"], control["tick_rate_hz"])
+UML_FLOOD_CPU_FACTOR = 2.1
+"""In the user-mode Linux guest the flood's kernel receive work is charged to the processes that
+enter the guest kernel on the flooded channel: measured here, the flooded DUT used 4.0 s of CPU
+where the control used 1.9 s for the same frames (2.1x), in the same 10 s. A DUT whose own work per
+tick is unchanged then keeps 1 / 2.1 of the control's rate when the CPU is the limit; natively the
+kernel does that work in softirq context and the factor is 1. A constant, not measured in the
+test, so that a DUT that burns CPU under a flood is not excused by its own figure."""
+
+
+def _rate_floor(session, flooded: dict, control: dict) -> float:
+    """90 % of nominal, or of what the unflooded control DUT managed at the same time (divided by
+    the guest's CPU factor for the flood's kernel work under user-mode Linux)."""
+    factor = UML_FLOOD_CPU_FACTOR if getattr(session, "kind", "") == "uml" else 1.0
+    return TICK_SHARE * min(flooded["nominal_tick_hz"], control["tick_rate_hz"]) / factor
 
 
 def test_random_id_flood_keeps_the_tick_and_the_duration(socketcan_session, configs, tmp_path):
@@ -169,7 +181,7 @@ def test_random_id_flood_keeps_the_tick_and_the_duration(socketcan_session, conf
     # --duration is checked between any two frames and each tick reads within half a period: the
     # loop ends within a tick period of it; 0.1 s allows a guest descheduled by a busy host
     assert s["duration_s"] <= PHASE_S + 0.1
-    assert s["tick_rate_hz"] >= _rate_floor(s, c), (s["tick_rate_hz"], c["tick_rate_hz"])
+    assert s["tick_rate_hz"] >= _rate_floor(socketcan_session, s, c), (s["tick_rate_hz"], c["tick_rate_hz"])
 
 
 def test_imu_id_flood_keeps_the_tick_faults_and_sigterm_ends_it(socketcan_session, configs, tmp_path):
@@ -214,7 +226,7 @@ def test_imu_id_flood_keeps_the_tick_faults_and_sigterm_ends_it(socketcan_sessio
     # promptly: the signal is seen on the next wake-up (within a tick period); the rest is the
     # guest's Python writing the summary and exiting (5 s covers a loaded host)
     assert t_stop < 5.0
-    assert s["tick_rate_hz"] >= _rate_floor(s, c), (s["tick_rate_hz"], c["tick_rate_hz"])
+    assert s["tick_rate_hz"] >= _rate_floor(socketcan_session, s, c), (s["tick_rate_hz"], c["tick_rate_hz"])
     # Whether the fault is the flood's: only if the guest kept real time without it (the control
     # did not fault) and the flood reached the DUT (cangen at nice 19 gets no CPU in a saturated guest).
     if c["state"] == "fault" or s["counters"]["crc_errors"] == 0:
