@@ -196,7 +196,9 @@ def test_imu_id_flood_keeps_the_tick_faults_and_sigterm_ends_it(socketcan_sessio
         duts = [_start_dut(socketcan_session, configs, tmp_path, ch, None) for ch in (flood_ch, ctrl_ch)]
         assert started.wait(60.0) == 0, started.stderr
         t_flood = time.monotonic()
-        gen = socketcan_session.spawn([*NICE, "cangen", flood_ch, "-g", "0", "-I", f"{IMU_SAMPLE_ID:03X}", "-L", "8",
+        # at equal priority here: the fault needs the flood to arrive even in a saturated guest,
+        # where cangen at nice 19 sent nothing; the control loses the same CPU to it
+        gen = socketcan_session.spawn(["cangen", flood_ch, "-g", "0", "-I", f"{IMU_SAMPLE_ID:03X}", "-L", "8",
                                        "-D", "r"])
         # FAULT is due max_invalid_s (0.5 s) after the stream went INVALID, a few ticks into the
         # flood; 30 s covers the guest starting cangen and the watcher seeing the frame
