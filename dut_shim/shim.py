@@ -20,7 +20,12 @@ Receiving (see README.md in this package for the whole design):
 - Plausibility: a reading whose rate exceeds ``faults.max_rate_rad_s`` or whose specific force
   differs from g by more than ``faults.max_accel_dev_mps2`` is counted, not used, and enters the
   E2E window as an error; the next good sample bridges over it.
-- Each stream has an E2E state machine (supervision.py). Readings are used only while the
+- A forward SampleCounter gap larger than the receive time since the chain's reference allows
+  (plus ``timeout_periods`` dt + ``max_invalid_s`` for queueing) is a counter jump
+  (``counter_jumps``), not a loss: the chain re-references, so ``imu_samples_lost`` never
+  exceeds ``imu_samples_expected`` (the sample indices the chains spanned).
+- Each stream has an E2E state machine (supervision.py); bad-CRC and wrong-length frames beside
+  an intact sample are judged by the error ratio, not as ERROR checks. Readings are used only while the
   ``imu_sample`` stream is VALID; readings that arrive while it is INIT or INVALID are held and
   used in order once it is VALID again (all of them passed CRC, sequence and plausibility
   checks), unless the hold lasts beyond ``faults.max_invalid_s``.
@@ -86,7 +91,7 @@ COUNTER_NAMES = (
     "undecodable", "conflicting_frames", "imu_samples_complete", "imu_samples_valid", "imu_samples_lost",
     "imu_samples_incomplete", "imu_samples_repeated", "imu_samples_out_of_sequence", "implausible",
     "resyncs", "samples_held", "samples_discarded", "status_valid", "bit_failures", "dither_mismatch",
-    "ins_sent", "ins_send_failed", "faults", "restarts",
+    "ins_sent", "ins_send_failed", "faults", "restarts", "imu_samples_expected", "counter_jumps", "overload_ticks",
 )
 
 
@@ -153,7 +158,8 @@ class Shim:
                       (self._f_lo * self.dt) ** 2, (self._f_hi * self.dt) ** 2)
         # stream supervision
         status_period = contract.stream_messages(IMU_STATUS)[0].cycle_time_ms / 1000.0
-        mon = dict(window=f.e2e_window, min_ok=f.e2e_min_ok, max_error=f.e2e_max_error)
+        mon = dict(window=f.e2e_window, min_ok=f.e2e_min_ok, max_error=f.e2e_max_error,
+                   max_error_ratio=f.e2e_max_error_ratio)
         self._mon_imu = StreamMonitor(IMU_SAMPLE, self.dt, timeout_s=f.timeout_periods * self.dt, **mon)
         self._mon_status = StreamMonitor(IMU_STATUS, status_period, timeout_s=f.timeout_periods * status_period, **mon)
         # assembly tables
@@ -185,6 +191,9 @@ class Shim:
         self._last_fault_event_s: float | None = None
         self.last_decode_error: str | None = None
         self._k_start_cfg = self.alignment.n_start_min
+        # a SampleCounter gap may exceed the receive time since the chain's reference by the
+        # queueing a receiver can see: the deadline plus the tolerated invalid time
+        self._jump_slack_s = f.timeout_periods * self.dt + f.max_invalid_s
 
     # ------------------------------------------------------------ contract glue
     @staticmethod
@@ -254,6 +263,26 @@ class Shim:
     def diag(self) -> tuple[float, float, float, float]:
         """(w_E_c, w_N_c, v_E, v_N) of the fine loop's last step."""
         return self.alignment.diag()
+
+    @property
+    def frames_per_sample(self) -> int:
+        """Frames of stream imu_sample that carry one sample."""
+        return len(self._imu_tables)
+
+    @property
+    def status_frames_per_sample(self) -> float:
+        """IMU_STATUS frames per sample period (its cycle time from the DBC)."""
+        return len(self.contract.stream_messages(IMU_STATUS)) * self.dt / self._mon_status.period_s
+
+    @property
+    def receive_ids(self) -> list[tuple[int, bool]]:
+        """(frame ID, extended) of every message the shim reads: the IMU's sample and status frames."""
+        return [(m.frame_id, m.is_extended_id) for st in (IMU_SAMPLE, IMU_STATUS) for m in self.contract.stream_messages(st)]
+
+    def note_overload(self) -> None:
+        """The receiver could not read all that arrived before this tick: an E2E error for the check."""
+        self.counters["overload_ticks"] += 1
+        self._mon_imu.record_overload()
 
     def reset(self) -> None:
         """Operator reset: leave FAULT (or any state) and start a fresh alignment at the next sample."""
@@ -384,6 +413,8 @@ class Shim:
         self._bad_run = 0  # implausible samples since the tail
         self._back_run = 0
         self._back_last: int | None = None
+        self._base_k: int | None = None  # sample index and receive time of the chain's latest reference
+        self._base_t = 0.0
         self._held: list[_Reading] = []
         if getattr(self, "_stripper", None) is not None:
             self._stripper.reset()
@@ -396,7 +427,8 @@ class Shim:
         epoch = max(0, round((k_est - s) / 65536.0))
         return s + 65536 * epoch
 
-    def _set_reference(self, s: int, vals: list, k: int) -> None:
+    def _set_reference(self, s: int, vals: list, k: int, now_s: float) -> None:
+        self._base_k, self._base_t = k, now_s
         self._ref_s = s
         self._ref_k = k
         self._ref_counts = list(vals)
@@ -415,12 +447,13 @@ class Shim:
             k_abs = self._epoch_index(s)
             if not 1 <= k_abs <= 1 + self._fc.max_lost_samples:
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, k_abs)
+                c["imu_samples_expected"] += 1
+                self._set_reference(s, vals, k_abs, now_s)
                 return
             # The counters are accumulated since power-on (the contract): sample 0 had all-zero
             # counts, so the very first samples need no reference of their own. Used only if the
             # increment from zero is plausible (an IMU that does not start at zero is caught).
-            self._set_reference((s - k_abs) & 0xFFFF, [0] * 6, 0)
+            self._set_reference((s - k_abs) & 0xFFFF, [0] * 6, 0, now_s)
             virtual = True
         delta = (s - self._ref_s) & 0xFFFF
         if delta == 0:
@@ -438,11 +471,23 @@ class Shim:
             if self._back_run >= _BACKWARD_RESYNC:  # the sender restarted: a new time base
                 self._discontinuity(FAULT_SAMPLE_LOSS, now_s)
                 c["resyncs"] += 1
+                c["imu_samples_expected"] += 1
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, self._epoch_index(s))
+                self._set_reference(s, vals, self._epoch_index(s), now_s)
             return
         self._back_run = 0
         k = self._ref_k + delta
+        if delta > 1 and (k - self._base_k) * self.dt > now_s - self._base_t + self._jump_slack_s:
+            # More samples skipped than the sender can have produced since the chain's reference
+            # (receive clock, plus the allowance for queueing): not a loss but a counter that jumped
+            # (a foreign or restarted sender). Counting it as lost gave absurd counts (issue 12 item 7).
+            c["counter_jumps"] += 1
+            c["resyncs"] += 1
+            mon.record_other()
+            c["imu_samples_expected"] += 1
+            self._discontinuity(FAULT_SAMPLE_LOSS, now_s)
+            self._set_reference(s, vals, self._epoch_index(s), now_s)
+            return
         # signed 32-bit difference of rolling counters: ((new - old + 2^31) mod 2^32) - 2^31
         d = [((v - r + _HALF32) & 0xFFFFFFFF) - _HALF32 for v, r in zip(vals, self._ref_counts)]
         wg, wa = self._w_g, self._w_a
@@ -461,24 +506,27 @@ class Shim:
         if g2 > lim_g2 or not lo2 <= a2 <= hi2:
             if virtual:  # the IMU's counters did not start at zero: this sample is the reference
                 mon.record_ok(now_s)
-                self._set_reference(s, vals, k)
+                c["imu_samples_expected"] += 1
+                self._set_reference(s, vals, k, now_s)
                 return
             c["implausible"] += 1
             mon.record_error()
             self._bad_run += 1
             self._last_fault_event_s = now_s
             if delta > self._fc.max_lost_samples:  # more consecutive unusable samples than tolerated
+                c["imu_samples_expected"] += delta
                 self._discontinuity(FAULT_IMPLAUSIBLE, now_s)
-                self._set_reference(s, vals, k)
+                self._set_reference(s, vals, k, now_s)
             return
         lost = 0 if virtual else delta - 1
+        c["imu_samples_expected"] += lost + 1
         if lost:
             c["imu_samples_lost"] += lost - self._bad_run
         if lost > self._fc.max_lost_samples:
             mon.record_ok(now_s)
             self._discontinuity(FAULT_IMPLAUSIBLE if self._bad_run else FAULT_SAMPLE_LOSS, now_s)
             c["imu_samples_valid"] += 1
-            self._set_reference(s, vals, k)
+            self._set_reference(s, vals, k, now_s)
             return
         if self._stripper is not None:
             acc = self._ref_acc_g
