@@ -67,4 +67,4 @@ def run(args) -> int:
     else:
         print(summary_table(result))
         print(f"artifacts in {out}")
-    return 0 if result["verdict"] == "pass" else 1
+    return {"pass": 0, "fail": 1, "inconclusive": 3}.get(result["verdict"], 1)

@@ -437,13 +437,30 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
     if interrupted:
         result["verdict"] = "interrupted"
         result["reasons"].append(f"run interrupted by {interrupted}")
-    elif last is None:
-        result["verdict"] = "fail"
-        result["reasons"].append("no INS attitude output was received")
     else:
-        v = oracle.judge(scenario, result["error"], timeline=cols, alignment_state=align_state)
-        result["verdict"] = "pass" if v.passed else "fail"
+        from bench import verdict as _verdict
+
+        run_info = result["run"]
+        ins_period_s = max(contract.spec(n).cycle_time_ms for n in contract.streams["ins_attitude"]) / 1000.0
+        facts = _verdict.RunFacts(
+            expected_end_s=_end_samples(scenario, opts) / float(scenario.imu.rate_hz),
+            expected_samples=_end_samples(scenario, opts), samples_seen=int(mc.imu_samples_seen),
+            t_end_s=float(last.t_s) if last is not None else None, rx_dropped_frames=run_info.get("rx_dropped_frames"),
+            tx_late_max_s=run_info.get("tx_late_max_s"), tx_late_p99_s=run_info.get("tx_late_p99_s"),
+            dut_late_max_s=run_info.get("dut_late_max_s"), dut_late_p99_s=run_info.get("dut_late_p99_s"),
+            dut_late_ticks=run_info.get("dut_late_ticks"), speed=float(opts.speed) if opts.bus is not None else 1.0,
+            faults_injected=bool(fault_list or scenario.faults), ins_period_s=ins_period_s)
+        v = _verdict.judge(scenario, result["error"] if last is not None else None, timeline=cols if len(t) else None,
+                           alignment_state=align_state, t_final_s=float(last.t_s) if last is not None else None,
+                           facts=facts)
+        vd = v.to_dict()
+        result["verdict"] = v.verdict
         result["reasons"] = list(v.reasons)
+        result["false_alarm_rate"] = v.false_alarm_rate
+        result["thresholds"] = vd["thresholds"]
+        result["sensitivity"] = vd["sensitivity"]
+        if last is not None:
+            result["tolerance"] = {f"{a}_rad": c.tolerance_rad for a, c in v.checks.items()}  # the bands judged
     write_json(out / "result.json", result)
     if opts.plot and len(t):
         from bench.oracle import paper_marks
