@@ -49,6 +49,11 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    from bench.verdict import swallow_warning
+
+    warning = swallow_warning(scenario, args.duration)  # before the run: a pass would say nothing
+    if warning:
+        print(warning, file=sys.stderr)
     if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:
         raise InputError("--dut external needs a real bus: give -i and -c")
     bus = None

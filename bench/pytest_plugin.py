@@ -200,6 +200,15 @@ class ScenarioRun:
     def verdict(self) -> str | None:
         return None if self.result is None else self.result.get("verdict")
 
+    @property
+    def inconclusive(self) -> bool:
+        """The bench could not judge the DUT (exit status 3); ``reasons`` says why."""
+        return self.verdict == "inconclusive"
+
+    @property
+    def reasons(self) -> list[str]:
+        return [] if self.result is None else list(self.result.get("reasons") or [])
+
     def artifact(self, key: str) -> Path:
         """Path of an artifact named in ``result.json`` (``log``, ``timeline``, ``plot``, ``manifest``)."""
         if self.result is None:
@@ -358,6 +367,16 @@ def decode_ins_records(log_path: str | os.PathLike) -> dict[int, InsRecord]:
     return out
 
 
+def skip_if_inconclusive(result: Mapping | ScenarioRun | None) -> None:
+    """An inconclusive run is neither a pass nor a fail: skip the test with the bench's reasons
+    (``pytest -rs`` lists them). Nothing happens for a pass, a fail or no result."""
+    if isinstance(result, ScenarioRun):
+        result = result.result
+    if result and result.get("verdict") == "inconclusive":
+        reasons = "; ".join(result.get("reasons") or []) or "no reason given"
+        pytest.skip(f"imu-bench: inconclusive, the bench could not judge the DUT: {reasons}")
+
+
 def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = None,
               truth: Mapping[str, float] | None = None, roll_rad: float | None = None,
               pitch_rad: float | None = None, heading_rad: float | None = None,
@@ -372,6 +391,10 @@ def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = 
       ``predicted`` error and ``tolerance`` of ``result.json`` (the warm-up bias leaves a predicted,
       non-zero steady-state error: the paper's case ends at about -21 urad roll, +27 urad pitch).
 
+    An inconclusive run (``result.json`` verdict ``inconclusive``: the recording is incomplete, the
+    host fell behind real time, the oracle is out of its validity or the scenario cannot
+    discriminate) is neither pass nor fail: the test is skipped with the bench's reasons.
+
     ``truth`` defaults to ``result.json``'s. ``state`` is the final AlignState expected (a name,
     or several): by default FINE or ALIGNED (a run cut short with ``--duration`` ends in FINE);
     ``state="aligned"`` for a run to the end of its fine alignment, None to not check it.
@@ -382,6 +405,7 @@ def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = 
     else:
         log = Path(run)
     result = result or {}
+    skip_if_inconclusive(result)
     final = decode_ins_log(log)
     allowed = (state,) if isinstance(state, str) else (tuple(state) if state is not None else None)
     if allowed is not None and final.align_state_name not in allowed:

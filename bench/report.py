@@ -130,6 +130,19 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def verdict_line(result: dict) -> str:
+    """The last line of the summary: the verdict, and what it means (docs/theory.md, "How a verdict is reached")."""
+    v = str(result.get("verdict", "unjudged"))
+    far = result.get("false_alarm_rate")
+    if v == "pass" and far is not None:
+        return f"verdict: PASS (every check inside its band; a correct DUT fails with probability {far * 100:g} %)"
+    if v == "fail" and far is not None:
+        return f"verdict: FAIL (a correct DUT fails with probability {far * 100:g} %)"
+    if v == "inconclusive":
+        return "verdict: INCONCLUSIVE (the bench could not judge the DUT; see the reasons above)"
+    return f"verdict: {v.upper()}"
+
+
 def summary_table(result: dict) -> str:
     def f(v, scale):
         return "   n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v * scale:9.3f}"
@@ -144,7 +157,7 @@ def summary_table(result: dict) -> str:
     lines.append("frames: " + ", ".join(f"{k} {v}" for k, v in fr.items()))
     for reason in result.get("reasons", []):
         lines.append(f"  {reason}")
-    lines.append(f"verdict: {result['verdict'].upper()}")
+    lines.append(verdict_line(result))
     return "\n".join(lines)
 
 

@@ -1,5 +1,5 @@
 """The oracle against numbers that do not come from it: the physics brief's worked values, the
-paper's printed equations, closed-form variances, numerical integration, and verdicts that fail.
+paper's printed equations, closed-form variances and numerical integration (the verdict: test_verdict.py).
 
 Every tolerance is stated with its reason. The brief's numbers are given to 2 or 3 significant
 digits, so they are checked to half a unit of their last digit.
@@ -361,72 +361,6 @@ def test_tolerance_scales_with_its_causes():
     assert np.all(noisy.heading_rad > base.heading_rad + 2.9 * noisy.sigma["heading_avg"] * 0.99)
     # the published band is the averaged one after settle
     assert np.all(base.heading_rad == base.heading_avg_rad)
-
-
-# ------------------------------------------------------------------------------ verdict
-
-
-def _errors(s, t):
-    p = oracle.predict(s, np.array([t]))
-    return {"roll_rad": p.roll_err_rad[0], "pitch_rad": p.pitch_err_rad[0], "heading_rad": p.heading_err_rad[0]}
-
-
-def test_verdict_passes_inside_and_fails_outside_the_band():
-    t = PAPER.t_end_s
-    tol = oracle.tolerance(PAPER, np.array([t]))
-    e = _errors(PAPER, t)
-    assert oracle.judge(PAPER, e, alignment_state="aligned").passed
-    inside = dict(e, heading_rad=e["heading_rad"] + 0.99 * tol.heading_rad[0])
-    assert oracle.judge(PAPER, inside).passed
-    outside = dict(e, pitch_rad=e["pitch_rad"] - 1.01 * tol.pitch_rad[0])
-    v = oracle.judge(PAPER, outside)
-    assert not v.passed and v.verdict == "fail"
-    assert len(v.reasons) == 1 and v.reasons[0].startswith("pitch: error") and "outside the predicted" in v.reasons[0]
-    nan = oracle.judge(PAPER, dict(e, roll_rad=float("nan")))
-    assert not nan.passed and "roll: no estimate" in nan.reasons[0]
-    assert not oracle.judge(PAPER, e, alignment_state="fault").passed
-
-
-def test_a_wrong_dut_fails():
-    # a DUT with its heading sign flipped (e.g. one control rate with the wrong sign) is 2 x 1 mrad off
-    e = _errors(PAPER, PAPER.t_end_s)
-    v = oracle.judge(PAPER, dict(e, heading_rad=-e["heading_rad"]))
-    assert not v.passed and "heading" in v.reasons[0]
-    # a DUT told the wrong latitude (5 deg) drifts in azimuth by Omega (sin L' - sin L) tau / 2
-    wrong = override(PAPER, {"alignment.latitude_deg": 31.37})
-    v = oracle.judge(PAPER, _errors(wrong, PAPER.t_end_s))
-    assert not v.passed and v.reasons[0].startswith("heading")
-
-
-def test_requested_accuracy_out_of_reach_fails():
-    s = override(PAPER, {"run.accuracy.heading_mrad": 0.5, "run.accuracy.level_urad": 50.0})
-    v = oracle.judge(s, _errors(s, s.t_end_s))
-    assert not v.passed
-    assert any("already exceeds the requested accuracy" in r for r in v.reasons)
-    ok = override(PAPER, {"run.accuracy.heading_mrad": 2.0, "run.accuracy.level_urad": 50.0})
-    assert oracle.judge(ok, _errors(ok, ok.t_end_s)).passed
-
-
-def test_timeline_outside_its_band_after_settle_fails():
-    s = PAPER
-    t = np.arange(0.1, s.t_end_s + 1e-9, 0.1)
-    p = oracle.predict(s, t)
-    tol = oracle.tolerance(s, t)
-    cols = {"t_s": t, "roll_err_rad": p.roll_err_rad, "pitch_err_rad": p.pitch_err_rad, "heading_err_rad": p.heading_err_rad,
-            "heading_inst_err_rad": p.heading_inst_err_rad, "state": np.where(t < s.t_aligned_s, 2, 3)}
-    final = _errors(s, t[-1])
-    v = oracle.judge(s, final, timeline=cols, alignment_state="aligned")
-    assert v.passed and v.timeline_rows_checked == int(np.sum(t > s.t_avg_start_s + 0.005))
-    # before settle the band is not checked: a wild start-up transient is fine
-    wild = dict(cols, heading_err_rad=np.where(t < 1.0, 1.0, cols["heading_err_rad"]))
-    assert oracle.judge(s, final, timeline=wild).passed
-    bump = np.where(np.abs(t - 100.0) < 0.25, 2.0, 0.0) + np.where(np.abs(t - 100.0) < 0.05, 0.5, 0.0)
-    bad = dict(cols, roll_err_rad=cols["roll_err_rad"] + bump * tol.roll_rad)
-    v = oracle.judge(s, final, timeline=bad)
-    assert not v.passed and v.timeline_rows_outside["roll"] == 5 and "worst at t = 100.00 s" in v.reasons[0]
-    fault = dict(cols, state=np.where(t > 200.0, 4, cols["state"]))
-    v = oracle.judge(s, final, timeline=fault)
-    assert not v.passed and "state 'fault'" in v.reasons[0]
 
 
 # ----------------------------------------------------------------- paper plot, marks, CLI
