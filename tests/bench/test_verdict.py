@@ -292,3 +292,19 @@ def test_run_exit_status_3_with_the_reason_and_the_warning_first(tmp_path):
         assert set(r["sensitivity"][a]) >= {"min_detectable_rad", "predicted_effect_rad"}
         assert r["tolerance"][f"{a}_rad"] == r["sensitivity"][a]["min_detectable_rad"]
     assert {"n_eff", "k", "band_final_rad"} <= set(r["thresholds"]["timeline"]["roll"])
+
+
+def test_the_pytest_plugin_skips_an_inconclusive_run(tmp_path):
+    from bench import pytest_plugin as plugin
+
+    result = {"verdict": "inconclusive", "reasons": ["recording incomplete: the kernel dropped 3 frames"],
+              "artifacts": {"log": "frames.log"}}
+    run = plugin.ScenarioRun(argv=[], returncode=3, stdout="", stderr="", out_dir=tmp_path, json_path=tmp_path / "r.json",
+                             result=result)
+    assert run.inconclusive and run.reasons == result["reasons"]
+    # neither pass nor fail: skipped with the bench's reason, before the (absent) log is even read
+    with pytest.raises(pytest.skip.Exception, match="inconclusive.*kernel dropped 3 frames"):
+        plugin.check_ins(run)
+    with pytest.raises(pytest.skip.Exception, match="kernel dropped 3 frames"):
+        plugin.skip_if_inconclusive(run)
+    plugin.skip_if_inconclusive(dict(result, verdict="fail"))  # a fail is judged: nothing skipped
