@@ -76,7 +76,7 @@ def test_correct_noisy_dut_passes_a_handful_of_seeds(tmp_path):
     # regression for issue 12 case 1: the old verdict failed 19 of 20 seeds of this case (it failed
     # these two); at a 0.3 % false-alarm rate both pass with probability 0.994
     for seed in (2, 3):
-        r = _run(tmp_path, seed)
+        r = _run(tmp_path / f"s{seed}", seed)
         assert r["verdict"] == "pass", (seed, r["reasons"])
         tl = r["thresholds"]["timeline"]
         assert tl["roll"]["rows"] == 2775  # (330 - 52.5) s at 10 Hz: the issue's row count
