@@ -130,18 +130,22 @@ def test_mutant_cell(tmp_path, scen, mutant):
 
 @pytest.mark.slow
 def test_mutation_grid(tmp_path):
-    rows, killed, tried, undetectable = [], 0, 0, 0
+    rows = []
     for scen in SCENARIOS:
         for mutant in MUTANTS:
             result = _cell(tmp_path / f"{len(rows)}", scen, mutant)
-            outcome = _check(result, scen, mutant)
+            outcome = _check(result, scen, mutant)  # the rule, asserted cell by cell
             ratio, angle = _deviation(result)
             rows.append((scen, mutant, result["verdict"], ratio, angle, outcome))
-            if mutant != "correct":
-                tried += 1
-                killed += outcome in ("killed", "inconclusive")
-                undetectable += outcome.startswith("below")
     print()
     for scen, mutant, v, ratio, angle, outcome in rows:
-        print(f"{scen:24s} {mutant:24s} {v:12s} {ratio:9.1f} x MDE ({angle}) {outcome}")
-    print(f"mutants killed {killed} of {tried}; {undetectable} below {DETECT_FACTOR:g} x the stated MDE")
+        print(f"{scen:22s} {mutant:36s} {v:12s} {ratio:7.1f} x MDE ({angle}) {outcome}")
+    wrong = [r for r in rows if r[1] != "correct"]
+    caught = [r for r in wrong if r[2] in ("fail", "inconclusive")]
+    above = [r for r in wrong if r[3] > DETECT_FACTOR]
+    passed = [r for r in wrong if r[2] == "pass"]
+    print(f"mutants caught (fail or inconclusive) {len(caught)} of {len(wrong)}; above {DETECT_FACTOR:g} x the stated "
+          f"MDE: {sum(r[2] != 'pass' for r in above)} of {len(above)} caught; {len(passed)} passed, all below "
+          f"{DETECT_FACTOR:g} x MDE; the correct DUT passed {sum(r[2] == 'pass' for r in rows if r[1] == 'correct')} "
+          f"of {len(SCENARIOS)} cells")
+    assert not any(r[2] == "pass" and r[3] > DETECT_FACTOR for r in wrong)
