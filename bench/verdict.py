@@ -1,24 +1,13 @@
 """The verdict: pass, fail or inconclusive, with a stated false-alarm rate.
 
-The oracle (bench/oracle.py) predicts each output and splits its uncertainty into bounded terms
-(worst cases) and a Gaussian standard deviation. This module turns that into checks whose
-thresholds follow from one number, ``FALSE_ALARM_RATE``: the probability that a correct DUT on a
-correct bench fails a run. The derivation is in docs/theory.md, "How a verdict is reached":
-
-- the family of checks: the final roll, pitch and published heading (the headline checks) and
-  every settled timeline row of roll, pitch, published heading and instantaneous heading;
-- half of the rate goes to the final checks, half to the timeline, split over the outputs and,
-  per output, over its effective number of independent checks ``N_eff`` (Sidak's inequality,
-  valid for Gaussian checks of any correlation);
-- ``N_eff = min(rows, 1 + k^2 S / T_c)`` with the span S of the checked rows and the output's
-  correlation time T_c (``1 / (zeta w_c)`` for level and averaged heading, the INS cycle for the
-  instantaneous heading): the Pickands-Berman rate of excursions of a process whose correlation
-  falls as ``1 - |t| / T_c``, capped by the union bound over the rows;
-- each check's band is ``bounded + k sigma`` with ``k = Phi^-1(1 - alpha_i / 2)``.
-
-Inconclusive (the bench cannot judge the DUT) when the run is incomplete, the host could not keep
-real time, the oracle's model is out of its validity, or, for a run that would pass, when no
-angle's band is narrower than the effect the scenario predicts.
+The oracle (bench/oracle.py) splits each output's uncertainty into bounded terms and a Gaussian
+sigma; here every check's band is ``bounded + k sigma`` with ``k`` derived from one number,
+``FALSE_ALARM_RATE`` (the probability that a correct DUT fails a run): half of it for the final
+roll, pitch and heading, half for the settled timeline, split per output over its effective
+number of independent checks ``N_eff = min(rows, 1 + k^2 S / T_c)`` (Sidak's rule, valid for
+Gaussian checks of any correlation). Inconclusive when the run is incomplete, the host fell
+behind real time, the oracle's model is out of its validity, or (instead of a pass) no band is
+narrower than the predicted effect. Derivation and rules: docs/theory.md, "How a verdict is reached".
 """
 
 from __future__ import annotations
