@@ -52,6 +52,11 @@ def run(args) -> int:
     preflight_run(args, scenario)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    from bench.verdict import swallow_warning
+
+    warning = swallow_warning(scenario, args.duration)  # before the run: a pass would say nothing
+    if warning:
+        print(warning, file=sys.stderr)
     if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:
         raise InputError("--dut external needs a real bus: give -i and -c")
     bus = None
@@ -70,4 +75,4 @@ def run(args) -> int:
     else:
         print(summary_table(result))
         print(f"artifacts in {out}")
-    return 0 if result["verdict"] == "pass" else 1
+    return {"pass": 0, "fail": 1, "inconclusive": 3}.get(result["verdict"], 1)
