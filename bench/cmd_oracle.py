@@ -54,13 +54,12 @@ def run(args) -> int:
     t = np.array(times, float)
     p = oracle.predict(s, t)
     tol = oracle.tolerance(s, t)
-    from bench import oracle_validity
+    from bench.verdict import swallow_warning
 
     mde = oracle.minimum_detectable(s, t, tol.confidence_sigma)
     eff = oracle.effect(s, t)
     # the scenario as loaded: does its band swallow its own effect at the end, is the model valid there
-    t_end = [s.t_end_s]
-    warn = oracle_validity.swallow_warning(s, t_end, tol.confidence_sigma)
+    warn = swallow_warning(s, s.t_end_s)  # the verdict's own rule and bands
     invalid = oracle.validity(s, sorted(set(times) | {s.t_end_s}))
     if warn:
         print(warn, file=sys.stderr)

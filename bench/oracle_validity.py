@@ -119,33 +119,3 @@ def validity(scenario, t_s) -> tuple[str, ...]:
         reasons.append(f"heading: the band reaches pi at t = {t[on][k]:.2f} s: the heading is not observable "
                        f"(Omega cos L = {ocl:.3g} rad/s against the errors of this scenario)")
     return tuple(reasons)
-
-
-def swallowed(scenario, t_s, k_sigma: float = 3.0) -> dict[str, tuple[float, float]]:
-    """Angles whose band at the latest of ``t_s`` is at least as wide as their predicted effect:
-    ``{angle: (minimum detectable, |effect|)}`` (empty when every effect stands out)."""
-    s = _scenario(scenario)
-    t = np.atleast_1d(np.asarray(t_s, float)).ravel()
-    tl = np.array([float(np.max(t))])
-    mde, eff = minimum_detectable(s, tl, k_sigma), effect(s, tl)
-    out = {}
-    for a in ANGLES:
-        m, e = float(mde[a][0]), abs(float(eff[a][0]))
-        if np.isfinite(m) and np.isfinite(e) and m >= e:
-            out[a] = (m, e)
-    return out
-
-
-def swallow_warning(scenario, t_s, k_sigma: float = 3.0) -> str | None:
-    """One line when the band swallows the heading's effect at the latest time (the heading is
-    what every shipped scenario tests); None otherwise. The level angles are reported by
-    ``swallowed`` (a scenario may well predict no level effect, e.g. a pure gyro bias)."""
-    s = _scenario(scenario)
-    sw = swallowed(s, t_s, k_sigma)
-    if "heading" not in sw:
-        return None
-    m, e = sw["heading"]
-    t_last = float(np.max(np.atleast_1d(t_s)))
-    return (f"warning: {s.name}: at t = {t_last:.2f} s the heading band +/- {_fmt('heading', m)} ({k_sigma:g} sigma) "
-            f"swallows the predicted effect {_fmt('heading', e)}: this scenario cannot tell a correct DUT from one "
-            f"without the effect")

@@ -452,7 +452,10 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
             faults_injected=bool(fault_list or scenario.faults), ins_period_s=ins_period_s)
         v = _verdict.judge(scenario, result["error"] if last is not None else None, timeline=cols if len(t) else None,
                            alignment_state=align_state, t_final_s=float(last.t_s) if last is not None else None,
-                           facts=facts)
+                           facts=facts,
+                           # the oracle's own validity, at the final time only (rows just after the
+                           # averaging starts would be flagged as unsettled: oracle_validity.validity)
+                           model_notes=oracle.validity(scenario, [float(last.t_s)]) if last is not None else ())
         vd = v.to_dict()
         result["verdict"] = v.verdict
         result["reasons"] = list(v.reasons)

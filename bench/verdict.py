@@ -247,15 +247,22 @@ def sensitivity(scenario: Scenario | str, t_final_s: float | None = None, *, tim
 
 
 def swallow_warning(scenario: Scenario | str, t_final_s: float | None = None) -> str | None:
-    """One line when no angle's band is narrower than its predicted effect (a pass would say nothing)."""
+    """One line when the final band swallows the predicted effect: of the heading (what every
+    shipped scenario tests), or of every angle (then a run can fail but never pass); None otherwise.
+    The same rule and bands as the verdict (``sensitivity``); ``imu-bench oracle`` and ``run`` print it."""
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario
     sens = sensitivity(s, t_final_s)
-    if any(v["discriminates"] for v in sens.values()):
+    blind = [a for a, v in sens.items() if not v["discriminates"]]
+    if "heading" not in blind and len(blind) < len(sens):
         return None
-    parts = ", ".join(f"{a} {_fmt(a, abs(v['predicted_effect_rad']))} vs {_fmt(a, v['min_detectable_rad'])}"
-                      for a, v in sens.items())
-    return (f"warning: {s.name}: the band swallows the predicted effect on every angle (effect vs minimum detectable "
-            f"error: {parts}); a run can fail but not pass (inconclusive)")
+    parts = ", ".join(f"{a} {_fmt(a, abs(sens[a]['predicted_effect_rad']))} vs {_fmt(a, sens[a]['min_detectable_rad'])}"
+                      for a in blind)
+    if len(blind) == len(sens):
+        consequence = "on every angle; a run can fail but not pass (inconclusive)"
+    else:
+        consequence = "of the heading; this scenario cannot tell a correct DUT from one without the heading effect"
+    return (f"warning: {s.name}: the band swallows the predicted effect {consequence} "
+            f"(effect vs minimum detectable error: {parts})")
 
 
 def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, timeline: Mapping[str, Any] | None = None,
@@ -337,16 +344,19 @@ def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, ti
         sens[a] = {"min_detectable_rad": c.tolerance_rad, "predicted_effect_rad": c.predicted_rad,
                    "discriminates": bool(np.isfinite(c.predicted_rad) and np.isfinite(c.tolerance_rad)
                                          and abs(c.predicted_rad) > DISCRIMINATION_FACTOR * c.tolerance_rad)}
+    blind = None
+    if not any(v["discriminates"] for v in sens.values()):
+        blind = ("the scenario cannot discriminate: on every angle the band is wider than the predicted effect ("
+                 + ", ".join(f"{a} {_fmt(a, abs(v['predicted_effect_rad']))} vs {_fmt(a, v['min_detectable_rad'])}"
+                             for a, v in sens.items()) + "); a DUT showing no effect at all would pass too")
     if blocked:
+        # every reason the bench cannot judge, then what would have failed (not judged)
         verdict = "inconclusive"
-        reasons = blocked + [f"(not judged) {r}" for r in fails]
+        reasons = blocked + ([blind] if blind else []) + [f"(not judged) {r}" for r in fails]
     elif fails:
         verdict, reasons = "fail", fails
-    elif not any(v["discriminates"] for v in sens.values()):
-        verdict = "inconclusive"
-        reasons = ["the scenario cannot discriminate: on every angle the band is wider than the predicted effect ("
-                   + ", ".join(f"{a} {_fmt(a, abs(v['predicted_effect_rad']))} vs {_fmt(a, v['min_detectable_rad'])}"
-                               for a, v in sens.items()) + "); a DUT showing no effect at all would pass too"]
+    elif blind:
+        verdict, reasons = "inconclusive", [blind]
     else:
         verdict, reasons = "pass", []
     return Verdict(verdict=verdict, reasons=tuple(reasons), checks=checks, t_final_s=float(t_final_s),
