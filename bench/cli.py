@@ -47,7 +47,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # signals first, before the heavy imports: from here on SIGINT / SIGTERM end in one line, 130 / 143
+    from bench.rundir import GUARD, Interrupted
+
+    GUARD.install()
+    try:
+        try:
+            return _main(argv)
+        except Interrupted as sig:
+            _say(f"imu-bench: interrupted by {sig.signal_name}")
+            return sig.exit_status
+        finally:
+            _quiet_stdout()
+    except Interrupted as sig:  # a second signal while the first one's line was written
+        return sig.exit_status
+    finally:
+        GUARD.uninstall()
+
+
+def _say(line: str) -> None:
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After main: a full or closed stdout must not give 'Exception ignored' at exit."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+
+
+def _main(argv: list[str] | None) -> int:
     from bench.errors import BenchError
+    from bench.rundir import one_line
     import dbc
 
     # python-can logs a warning before raising on a bus it cannot open; the raised error is our one line
@@ -56,12 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        status = int(args._run(args) or 0)
+        sys.stdout.flush()  # stdout on a full disk or /dev/full: an error now, not a traceback at exit
+        return status
     except (BenchError, dbc.DbcError) as err:
-        print(f"imu-bench: {err}", file=sys.stderr)
+        _say(f"imu-bench: {err}")
         return int(getattr(err, "exit_status", 2))
     except KeyboardInterrupt:
-        print("imu-bench: interrupted", file=sys.stderr)
+        _say("imu-bench: interrupted by SIGINT")
         return 130
     except BrokenPipeError:  # output piped into head and the like
         try:
@@ -69,6 +109,13 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
         return 0
+    except OSError as err:  # a file-system error the up-front checks could not foresee: one line, exit 2
+        try:
+            sys.stdout = open(os.devnull, "w")  # if stdout is what failed, do not fail again at exit
+        except OSError:
+            pass
+        _say(f"imu-bench: {one_line(err)}")
+        return 2
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from bench.buses import BusSpec, add_bus_arguments
-from bench.errors import InputError
+from bench.errors import BenchError, InputError
 
 NAME = "run"
 HELP = "run a scenario end to end, record every frame, and judge the DUT against the oracle"
@@ -32,7 +32,10 @@ def add_arguments(p) -> None:
                    help="pacing for runs on a real interface, x real time (default: the scenario's run.speed, else 1.0)")
     p.add_argument("--dut", choices=("shim", "external"), default="shim",
                    help="'shim': run the DUT shim; 'external': a real INS computer is on the bus")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<timestamp>/)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder, new or empty (default: a new runs/<name>-<timestamp>-<n>/)")
+    p.add_argument("--force", action="store_true",
+                   help="let --out replace a previous run (deleted only once the new run is complete)")
     p.add_argument("--log-format", default=".log", choices=(".log", ".asc", ".blf", ".csv", ".trc"),
                    help="frame log format by extension (default .log, candump format)")
     p.add_argument("--json", type=Path, default=None, help="also write the result to this file")
@@ -42,8 +45,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from bench import runner
-    from bench.report import summary_table, write_json
+    from bench.rundir import GUARD, check_output_file
     from bench.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -55,16 +57,39 @@ def run(args) -> int:
     if args.interface is not None and args.interface != "virtual" or args.channel is not None:
         bus = BusSpec.from_args(args)
     speed = args.speed if args.speed is not None else float(getattr(scenario.run, "speed", 1.0) or 1.0)
+    if args.json is not None:  # refused before the run, not after it
+        check_output_file(args.json, "--json")
+    # from the run directory's creation to the last line printed, a signal only sets a flag: the run
+    # stops at its next sample and is finalised "interrupted", or, once committed, its verdict stands
+    with GUARD.deferred():
+        return _run_and_report(args, scenario, bus, speed)
+
+
+def _run_and_report(args, scenario, bus, speed) -> int:
+    from bench import runner
+    from bench.report import summary_table, write_json
+    from bench.rundir import GUARD
+
     out = args.out or runner.default_out_dir(scenario.name)
     opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,
                              progress=(not args.quiet) and sys.stderr.isatty(), plot=not args.no_plot,
-                             duration_s=args.duration)
+                             duration_s=args.duration, force=args.force)
     result = runner.run(scenario, opts)
+    json_error = None
     if args.json:
-        write_json(args.json, result)
+        try:
+            write_json(args.json, result)
+        except OSError as err:  # the run's own artifacts are written and kept: exit 2, not the verdict's code
+            json_error = err
     if args.quiet:
         print(f"{scenario.name}: {result['verdict']}")
     else:
         print(summary_table(result))
         print(f"artifacts in {out}")
+    sys.stdout.flush()
+    if GUARD.caught:  # a signal after the run was committed: its files say "complete", its verdict stands
+        print(f"imu-bench: {GUARD.caught} came after the run was complete; its verdict stands", file=sys.stderr)
+    if json_error is not None:
+        raise BenchError(f"--json {args.json}: cannot write: {json_error.strerror or json_error}; "
+                         f"the run's artifacts are in {out}")
     return 0 if result["verdict"] == "pass" else 1

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import json
-import os
 import platform
 import signal
 import sys
@@ -170,19 +169,38 @@ class Manifest:
         self.write()
 
     def write(self) -> None:
-        tmp = self.path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.content, indent=2, default=str) + "\n")
-        os.replace(tmp, self.path)
+        """Whole or not at all (temporary file, fsync, rename): a reader never sees half a manifest."""
+        from bench.rundir import atomic_write_text
+
+        atomic_write_text(self.path, json.dumps(self.content, indent=2, default=str) + "\n")
 
 
 class StopSignals:
-    """Turn SIGINT and SIGTERM into a flag (and a KeyboardInterrupt at a safe point) while recording."""
+    """Turn SIGINT and SIGTERM into a flag while recording; the loop checks it after every step.
+
+    Under the command-line entry points the process-wide :data:`bench.rundir.GUARD` is installed
+    from the first line of ``main()``; inside this block it only sets its flag (deferred), and a
+    signal caught earlier (during start-up) stops the loop before its first step. Without the
+    guard (library use) this installs flag handlers of its own for the block.
+    """
 
     def __init__(self):
-        self.signal_name: str | None = None
+        from bench.rundir import GUARD
+
+        self._guard = GUARD
+        self._own: str | None = None
         self._old = {}
+        self._deferred = None
+
+    @property
+    def signal_name(self) -> str | None:
+        return self._guard.caught if self._deferred is not None else self._own
 
     def __enter__(self):
+        if self._guard.installed:
+            self._deferred = self._guard.deferred()
+            self._deferred.__enter__()
+            return self
         for s in (signal.SIGINT, signal.SIGTERM):
             try:
                 self._old[s] = signal.signal(s, self._handle)
@@ -191,12 +209,15 @@ class StopSignals:
         return self
 
     def _handle(self, signum, frame):
-        self.signal_name = signal.Signals(signum).name
+        if self._own is None:
+            self._own = signal.Signals(signum).name
 
     @property
     def stopped(self) -> bool:
         return self.signal_name is not None
 
     def __exit__(self, *exc):
+        if self._deferred is not None:
+            self._deferred.__exit__(*exc)
         for s, h in self._old.items():
             signal.signal(s, h)

@@ -83,7 +83,9 @@ def write_timeline(path: Path, cols: dict, pred=None, tol=None) -> None:
         "tol_roll_rad": p(tol, "roll_rad"), "tol_pitch_rad": p(tol, "pitch_rad"), "tol_heading_rad": p(tol, "heading_rad"),
     }
     allc = {**cols, **extra}
-    with open(path, "w", newline="") as f:
+    from bench.rundir import atomic_open
+
+    with atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TIMELINE_COLUMNS)
         for i in range(n):
@@ -115,7 +117,10 @@ def read_timeline(path: Path) -> dict:
 
 
 def write_json(path: Path, result: dict) -> None:
-    Path(path).write_text(json.dumps(result, indent=2, default=_json_default) + "\n")
+    """Whole or not at all (temporary file, fsync, rename); a device such as /dev/stdout in place."""
+    from bench.rundir import atomic_write_text
+
+    atomic_write_text(Path(path), json.dumps(result, indent=2, default=_json_default) + "\n")
 
 
 def _json_default(o):
@@ -195,5 +200,10 @@ def plot_run(path: Path, cols: dict, pred=None, tol=None, title: str = "", marks
     axes[-1].set_xlabel("time since IMU power-on [s]")
     fig.suptitle(title or "alignment errors (estimate minus truth)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from bench.rundir import atomic_open
+
+    try:
+        with atomic_open(path, "wb") as f:  # a half-drawn plot never appears under its name
+            fig.savefig(f, dpi=110, format="png")
+    finally:
+        plt.close(fig)

@@ -48,6 +48,7 @@ class RunOptions:
     duration_s: float | None = None  # default: the scenario's end
     startup_timeout_s: float = 30.0
     extra_manifest: dict = field(default_factory=dict)
+    force: bool = False  # replace a previous run in out_dir (moved aside, deleted once this run is committed)
     # in-process only: build the DUT from (ShimConfig, contract, tx_bus) instead of dut_shim.Shim,
     # e.g. a deliberately wrong DUT in the tests that prove the verdict can fail
     shim_factory: object = None
@@ -62,9 +63,18 @@ class RunInterrupted(BenchError):
         self.exit_status = 130 if signal_name == "SIGINT" else 143
 
 
-def default_out_dir(name: str) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{name}-{stamp}"
+def default_out_dir(name: str, root: Path = Path("runs")) -> Path:
+    """A new directory ``runs/<name>-<timestamp>-<n>``, made here: two runs never share one."""
+    from bench.rundir import default_run_dir
+
+    return default_run_dir(root, name, _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
+
+
+def _signal_caught() -> str | None:
+    """A SIGINT / SIGTERM the command's guard caught while it was deferred (None without the guard)."""
+    from bench.rundir import GUARD
+
+    return GUARD.caught if GUARD.installed else None
 
 
 class _Progress:
@@ -105,13 +115,32 @@ def _manifest_content(scenario, contract, opts: RunOptions, mode: str) -> dict:
 
 
 def run(scenario, opts: RunOptions) -> dict:
-    """Run a scenario and write every artifact; returns the result dictionary (result.json)."""
+    """Run a scenario and write every artifact; returns the result dictionary (result.json).
+
+    The run directory is claimed first (bench.rundir.claim: made or taken, locked for the whole
+    run, a previous run refused unless ``opts.force``). From then on SIGINT / SIGTERM only set a
+    flag: the loop stops at its next sample and the finalisation marks the run "interrupted".
+    """
+    from bench.rundir import GUARD, claim, mark_failed
+
     contract = dbc.load(scenario.imu.layout)
-    out = Path(opts.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if opts.bus is None:
-        return _run_in_process(scenario, contract, out, opts)
-    return _run_across_processes(scenario, contract, out, opts)
+    with GUARD.deferred():
+        rd = claim(Path(opts.out_dir), force=opts.force)
+        try:
+            if opts.bus is None:
+                result = _run_in_process(scenario, contract, rd.path, opts)
+            else:
+                result = _run_across_processes(scenario, contract, rd.path, opts)
+            rd.commit()
+            return result
+        except RunInterrupted:
+            rd.commit()  # the manifest is final ("interrupted"): this run replaced the previous one
+            raise
+        except BaseException as err:
+            mark_failed(rd.path / "manifest.json", err)
+            raise
+        finally:
+            rd.release()
 
 
 def _end_samples(scenario, opts: RunOptions) -> int:
@@ -374,7 +403,7 @@ def _last_line(path: Path) -> str:
 
 def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, what: str) -> None:
     t0 = time.monotonic()
-    while not ready.exists():
+    while not ready.exists() and _signal_caught() is None:
         if p.poll() is not None:
             raise BusError(f"{what} exited with status {p.returncode}: {_last_line(log)}")
         if time.monotonic() - t0 > timeout_s:
@@ -393,6 +422,11 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
         pred = oracle.predict(scenario, t)
         tol = oracle.tolerance(scenario, t)
     write_timeline(out / "timeline.csv", cols, pred, tol)
+    if opts.plot and len(t) and not (interrupted or _signal_caught()):  # a signal: no slow plot, finish now
+        from bench.oracle import paper_marks
+
+        plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
+                 marks=paper_marks(scenario))
     last = monitor.last_row
     state = monitor.last_state
     align_state = "none" if state is None else {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}.get(state["AlignState"], "unknown")
@@ -444,12 +478,14 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
         v = oracle.judge(scenario, result["error"], timeline=cols, alignment_state=align_state)
         result["verdict"] = "pass" if v.passed else "fail"
         result["reasons"] = list(v.reasons)
+    late = None if interrupted else _signal_caught()
+    if late:  # a signal during the finalisation: the run is interrupted, whatever the verdict would have been
+        interrupted = late
+        result["verdict"] = "interrupted"
+        result["reasons"] = [f"run interrupted by {late} during finalisation"]
+    # commit order: result.json, then the manifest last (both atomic). A signal from here on is
+    # after the decision: the files agree ("complete") and the command exits with the verdict.
     write_json(out / "result.json", result)
-    if opts.plot and len(t):
-        from bench.oracle import paper_marks
-
-        plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
-                 marks=paper_marks(scenario))
     manifest.finish("interrupted" if interrupted else "complete", frames_recorded=recorder.frames,
                     interrupted_by=interrupted, verdict=result["verdict"], faults=wiring.fault_records(fault_list))
     if interrupted:
