@@ -48,9 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     # signals first, before the heavy imports: from here on SIGINT / SIGTERM end in one line, 130 / 143
-    from bench.rundir import GUARD, Interrupted
+    from bench.rundir import GUARD, Interrupted, NamedStdout
 
     GUARD.install()
+    real_stdout = sys.stdout
+    sys.stdout = NamedStdout(real_stdout)
     try:
         try:
             return _main(argv)
@@ -63,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         return sig.exit_status
     finally:
         GUARD.uninstall()
+        if isinstance(sys.stdout, NamedStdout):
+            sys.stdout = real_stdout
 
 
 def _say(line: str) -> None:
@@ -85,7 +89,7 @@ def _quiet_stdout() -> None:
 
 def _main(argv: list[str] | None) -> int:
     from bench.errors import BenchError
-    from bench.rundir import one_line
+    from bench.rundir import flush_stdout, one_line
     import dbc
 
     # python-can logs a warning before raising on a bus it cannot open; the raised error is our one line
@@ -95,14 +99,15 @@ def _main(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     try:
         status = int(args._run(args) or 0)
-        sys.stdout.flush()  # stdout on a full disk or /dev/full: an error now, not a traceback at exit
+        flush_stdout()  # stdout on a full disk or /dev/full: an error now, not a traceback at exit
         return status
     except (BenchError, dbc.DbcError) as err:
         _say(f"imu-bench: {err}")
         return int(getattr(err, "exit_status", 2))
-    except KeyboardInterrupt:
-        _say("imu-bench: interrupted by SIGINT")
-        return 130
+    except KeyboardInterrupt as sig:  # bench.rundir.Interrupted (SIGINT or SIGTERM) or a bare KeyboardInterrupt
+        name = getattr(sig, "signal_name", "SIGINT")
+        _say(f"imu-bench: interrupted by {name}")
+        return int(getattr(sig, "exit_status", 130))
     except BrokenPipeError:  # output piped into head and the like
         try:
             sys.stdout = open(os.devnull, "w")

@@ -14,7 +14,9 @@ HELP = "record a CAN bus to a log file (format by extension) and summarise it th
 
 def add_arguments(p) -> None:
     add_bus_arguments(p)
-    p.add_argument("--out", type=Path, required=True, help="log file: .log (candump), .asc, .blf, .csv, .trc")
+    p.add_argument("--out", type=Path, required=True,
+                   help="log file: .log (candump), .asc, .blf, .csv, .trc; a new file unless --force")
+    p.add_argument("--force", action="store_true", help="let --out overwrite an existing file")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--layout", choices=("classic", "fd"), default="classic", help="DBC layout used for the summary")
     p.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
@@ -56,30 +58,44 @@ def print_summary(rows) -> None:
 
 
 def run(args) -> int:
+    import sys
+
     import dbc
-    from bench.recorder import Recorder, StopSignals
+    from bench.recorder import LOG_SUFFIXES, Recorder, StopSignals
+    from bench.rundir import EXIT_STATUS, check_output_file
 
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    if args.out.suffix.lower() not in LOG_SUFFIXES:
+        raise InputError(f"--out: {args.out.suffix or 'no suffix'!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
+    if args.out.exists() and not args.force and args.out.is_file():
+        raise InputError(f"--out {args.out}: already exists; give a new file, or --force to overwrite it")
+    check_output_file(args.out, "--out")  # a directory, a path under a file, /proc: refused before the bus
     contract = dbc.load(args.layout)
     summary = Summary(contract)
-    rec = Recorder(args.out)  # a bad file name fails before the bus is opened
-    try:
-        bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
-    except BaseException:
-        rec.close()
-        raise
-    t_end = time.monotonic() + args.duration if args.duration else None
-    try:
-        with StopSignals() as stop:
+    # from the log's creation on, SIGINT / SIGTERM only stop the loop: every frame received is kept
+    with StopSignals() as stop:
+        rec = Recorder(args.out)
+        try:
+            bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
+        except BaseException:
+            rec.close()
+            raise
+        t_end = time.monotonic() + args.duration if args.duration else None
+        try:
             while not stop.stopped and (t_end is None or time.monotonic() < t_end):
                 m = bus.recv(timeout=0.1)
                 if m is not None:
                     rec.on_frame(m)
                     summary.add(m)
-    finally:
-        rec.close()
-        bus.shutdown()
-    print(f"recorded {rec.frames} frames to {args.out}")
-    print_summary(summary.rows())
+        finally:
+            rec.close()
+            bus.shutdown()
+        print(f"recorded {rec.frames} frames to {args.out}")
+        print_summary(summary.rows())
+        if stop.stopped:
+            sys.stdout.flush()
+            print(f"imu-bench: recording stopped by {stop.signal_name}; {rec.frames} frames kept in {args.out}",
+                  file=sys.stderr)
+            return EXIT_STATUS.get(stop.signal_name, 130)
     return 0

@@ -200,7 +200,13 @@ def run(args) -> int:
         print(f"  frames read {st.frames_in}, sent {st.frames_out}, filtered {st.filtered}, unknown to the DBC "
               f"{st.unknown}, wrong length {st.undecodable}, rewritten {st.rewritten}, re-signed {st.resigned}, "
               f"error frames skipped {st.error_frames_skipped}, other channels skipped {st.channel_skipped}")
-    return 130 if stats.stopped else 0
+    if stats.stopped:  # SIGINT / SIGTERM: the frames sent so far are counted above; one line, 130 / 143
+        from bench.rundir import EXIT_STATUS, GUARD
+
+        name = GUARD.caught or "SIGINT"
+        print(f"imu-bench: replay stopped by {name}", file=__import__("sys").stderr)
+        return EXIT_STATUS.get(name, 130)
+    return 0
 
 
 def _to_file(path: Path, items):

@@ -68,7 +68,7 @@ def run(args) -> int:
 def _run_and_report(args, scenario, bus, speed) -> int:
     from bench import runner
     from bench.report import summary_table, write_json
-    from bench.rundir import GUARD
+    from bench.rundir import GUARD, flush_stdout
 
     out = args.out or runner.default_out_dir(scenario.name)
     opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,
@@ -86,7 +86,7 @@ def _run_and_report(args, scenario, bus, speed) -> int:
     else:
         print(summary_table(result))
         print(f"artifacts in {out}")
-    sys.stdout.flush()
+    flush_stdout()  # a full stdout: one line and exit 2, the run's files kept
     if GUARD.caught:  # a signal after the run was committed: its files say "complete", its verdict stands
         print(f"imu-bench: {GUARD.caught} came after the run was complete; its verdict stands", file=sys.stderr)
     if json_error is not None:

@@ -35,10 +35,11 @@ RUN_FILE_PATTERNS = ("manifest.json", "result.json", "*.json", "frames.*", "trut
                      "*.out", "*.ready", "*.tmp", LOCK_NAME)
 
 
-class Interrupted(BaseException):
+class Interrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM outside a deferred section: the command stops (exit status 130 / 143).
 
-    A BaseException, like KeyboardInterrupt, so that no ``except Exception`` swallows it.
+    A KeyboardInterrupt, so that no ``except Exception`` swallows it and code that already stops
+    cleanly on Ctrl-C (``vcan exec`` forwards it to its child) does the same on SIGTERM.
     """
 
     def __init__(self, signal_name: str):
@@ -383,6 +384,31 @@ def one_line(err: BaseException) -> str:
     return str(err).splitlines()[0] if str(err) else type(err).__name__
 
 
+class NamedStdout:
+    """stdout whose write errors name it ("stdout: No space left on device"), for the one-line error."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def write(self, s):
+        try:
+            return self._f.write(s)
+        except OSError as err:
+            raise OSError(err.errno, err.strerror or str(err), "stdout") from None
+
+    def flush(self):
+        try:
+            return self._f.flush()
+        except OSError as err:
+            raise OSError(err.errno, err.strerror or str(err), "stdout") from None
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+
 def flush_stdout() -> None:
-    """Flush stdout now, so that a full or closed stdout is an OSError here and not at exit."""
-    sys.stdout.flush()
+    """Flush stdout now: a full or closed stdout is an OSError naming "stdout" here, not a traceback at exit."""
+    try:
+        sys.stdout.flush()
+    except OSError as err:
+        raise OSError(err.errno, err.strerror or str(err), "stdout") from None

@@ -8,7 +8,9 @@
 scenario; the emulator cannot read scenarios, which belong to the bench). The bus flags are
 python-can's; omitted ones come from python-can's configuration file and environment
 (``can.Bus()`` with no arguments). Ctrl-C or SIGTERM stops cleanly: a one-line summary
-(frames sent, lateness p50/p99/max) on stderr and exit status 0. A bad config, a contract
+(frames sent, lateness p50/p99/max) on stderr and exit status 130 (SIGINT) or 143 (SIGTERM);
+the handlers are in place from the first line of ``main()``, so a signal during start-up is the
+same one line (``imu-emulator: interrupted by SIGINT``) and status. A bad config, a contract
 mismatch or a bus that cannot be opened: one line on stderr and exit status 2.
 """
 
@@ -34,6 +36,17 @@ class _Parser(argparse.ArgumentParser):
 
 class UsageError(Exception):
     """A command-line problem the user can fix: one line, exit status 2."""
+
+
+SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
+
+
+class _Interrupted(BaseException):
+    """SIGINT / SIGTERM before the send loop's own handlers are in place (start-up)."""
+
+
+def _early_handler(signum, _frame):
+    raise _Interrupted(signal.Signals(signum).name)
 
 
 def _float_arg(flag: str, *, minimum: float, inclusive: bool):
@@ -198,22 +211,44 @@ def _run(args) -> int:
         summary = dict(stats.to_dict(), seed=seed, layout=contract.layout, interrupted=interrupted,
                        speed=args.speed, rate_hz=config.rate_hz)
         try:
-            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
+            tmp = Path(args.summary + ".tmp")
+            tmp.write_text(json.dumps(summary, indent=2) + "\n")
+            os.replace(tmp, args.summary)  # atomic: a reader never sees half a summary
         except OSError as err:
             raise UsageError(f"--summary {args.summary}: cannot write: {err.strerror or err}") from err
-    return 0
+    return SIGNAL_EXIT.get(interrupted, 130) if interrupted else 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
-    logging.getLogger("can").addHandler(logging.NullHandler())
-    logging.getLogger("can").propagate = False
+    # signals first, before the heavy imports: SIGINT / SIGTERM end in one line and 130 / 143 from here on
+    old = {}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[s] = signal.signal(s, _early_handler)
+        except ValueError:  # not the main thread (embedded use)
+            pass
     try:
-        return _run(args)
-    except UsageError as err:
-        print(f"{PROG}: {err}", file=sys.stderr)
-        return 2
+        try:
+            args = build_parser().parse_args(argv)
+            # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
+            logging.getLogger("can").addHandler(logging.NullHandler())
+            logging.getLogger("can").propagate = False
+            return _run(args)
+        except UsageError as err:
+            print(f"{PROG}: {err}", file=sys.stderr)
+            return 2
+        except OSError as err:  # a file-system error not foreseen: one line, never a traceback
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"{PROG}: {where}{err.strerror or err}", file=sys.stderr)
+            return 2
+        except _Interrupted as sig:
+            print(f"{PROG}: interrupted by {sig.args[0]}", file=sys.stderr)
+            return SIGNAL_EXIT[sig.args[0]]
+    except _Interrupted as sig:  # a second signal while the first one's line was written
+        return SIGNAL_EXIT[sig.args[0]]
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 if __name__ == "__main__":

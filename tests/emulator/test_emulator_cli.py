@@ -129,7 +129,7 @@ def test_sigterm_stops_cleanly_with_a_summary(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 0, err
+    assert p.returncode == 143, err  # 128 + SIGTERM: stopped by the signal (issue 13)
     line = _one_line(err)
     assert line.startswith("imu-emulator: sent ") and "stopped by SIGTERM" in line
     s = json.loads(summary.read_text())
