@@ -1,0 +1,178 @@
+"""Run directories are owned, locked and never silently reused (issue 13, items 2 and 3).
+
+- two real `imu-bench run` processes on one --out: the second is refused in one line (exit 2),
+  the first finishes unaffected (its frames alone in its log);
+- a directory holding a previous run is refused; --force replaces it without leaving a mix of
+  the old run's files and the new one's; it never deletes what no run writes;
+- default run directories are unique; artifacts are written whole or not at all.
+"""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bench import rundir, runner
+from bench.errors import InputError
+
+IMU_BENCH = str(Path(sys.executable).parent / "imu-bench")
+# 60 s of IMU time in process: a few seconds of wall time, long enough for a second run to try
+SCEN_A = '[site]\nlatitude_deg = 36.37\n[alignment]\ninitial = "given"\nfine_s = 60.0\n'
+SCEN_B = 'name = "other"\n[site]\nlatitude_deg = -20.0\n[alignment]\ninitial = "given"\nfine_s = 3.0\n'
+
+
+def _bench(*args, cwd=None, timeout=120):
+    return subprocess.run([IMU_BENCH, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+def _digest(d: Path) -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file() and p.name != ".lock"}
+
+
+def _one_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+def _log_lines(path: Path) -> int:
+    return sum(1 for ln in path.read_text().splitlines() if ln.strip())
+
+
+@pytest.fixture
+def scenarios(tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(SCEN_A)
+    b.write_text(SCEN_B)
+    return a, b
+
+
+def test_second_run_on_a_directory_in_use_is_refused(tmp_path, scenarios):
+    a, b = scenarios
+    out = tmp_path / "D"
+    first = subprocess.Popen([IMU_BENCH, "run", str(a), "--out", str(out), "--no-plot", "-q"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # ready signal: the first run holds its lock and has written its manifest ("running")
+        t0 = time.monotonic()
+        while not ((out / ".lock").exists() and (out / "manifest.json").exists()):
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() - t0 < 120, "the first run never started"
+            time.sleep(0.01)
+        assert json.loads((out / "manifest.json").read_text())["status"] == "running"
+        second = _bench("run", b, "--out", out, "--no-plot", "-q")
+        # and --force does not break in either: the lock is checked before anything else
+        forced = _bench("run", b, "--out", out, "--no-plot", "-q", "--force")
+        out1, err1 = first.communicate(timeout=300)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    for p in (second, forced):
+        assert p.returncode == 2, p.stdout + p.stderr
+        line = _one_line(p.stderr)
+        assert "another run is using this directory" in line and f"pid {first.pid}" in line
+    # the first run is unaffected: its verdict, its manifest, its frames only
+    assert first.returncode == 0, out1 + err1
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "complete" and manifest["scenario"] == "a"
+    assert _log_lines(out / "frames.log") == manifest["frames_recorded"]
+    assert json.loads((out / "result.json").read_text())["frames"]["recorded"] == manifest["frames_recorded"]
+    assert not list(tmp_path.glob("D.replaced-*"))
+
+
+def test_lock_is_per_open_file_so_a_second_claim_in_one_process_is_refused(tmp_path):
+    d = rundir.claim(tmp_path / "D")
+    try:
+        with pytest.raises(InputError, match="another run is using this directory"):
+            rundir.claim(tmp_path / "D")
+    finally:
+        d.release()
+    rundir.claim(tmp_path / "D").release()  # released: free again (only the lock file is in it)
+
+
+def test_a_previous_run_is_refused_and_left_as_it_was(tmp_path, scenarios):
+    a, b = scenarios
+    out = tmp_path / "D"
+    assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
+    before = _digest(out)
+    p = _bench("run", a, "--out", out, "-q", "--no-plot")
+    assert p.returncode == 2
+    line = _one_line(p.stderr)
+    assert "holds a previous run" in line and "--force" in line
+    assert _digest(out) == before
+
+
+def test_a_directory_with_other_files_is_refused_even_with_force(tmp_path, scenarios):
+    _, b = scenarios
+    out = tmp_path / "D"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("mine\n")
+    p = _bench("run", b, "--out", out, "-q", "--no-plot")
+    assert p.returncode == 2 and "is not empty" in _one_line(p.stderr)
+    p = _bench("run", b, "--out", out, "-q", "--no-plot", "--force")
+    assert p.returncode == 2 and "--force replaces a previous run only" in _one_line(p.stderr)
+    assert (out / "notes.txt").read_text() == "mine\n" and (out / "sub").is_dir()
+
+
+def test_force_replaces_a_previous_run_without_a_mix(tmp_path, scenarios):
+    a, b = scenarios
+    out = tmp_path / "D"
+    assert _bench("run", b, "--out", out, "-q").returncode == 0  # frames.log and plot.png
+    assert (out / "frames.log").is_file() and (out / "plot.png").is_file()
+    p = _bench("run", b, "--out", out, "-q", "--force", "--log-format", ".asc", "--no-plot")
+    assert p.returncode == 0, p.stdout + p.stderr
+    # only the new run's files: no frames.log beside frames.asc, no plot of the old run
+    names = {n for n in os.listdir(out)}
+    assert "frames.asc" in names and "frames.log" not in names and "plot.png" not in names
+    assert json.loads((out / "manifest.json").read_text())["log"] == "frames.asc"
+    assert not list(tmp_path.glob("D.replaced-*"))  # the previous run is gone once the new one is committed
+
+
+def test_force_that_fails_before_writing_puts_the_previous_run_back(tmp_path, scenarios):
+    _, b = scenarios
+    out = tmp_path / "D"
+    assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
+    before = _digest(out)
+    faulty = tmp_path / "faulty.toml"
+    faulty.write_text(SCEN_B + '[[faults]]\nkind = "drop"\ntarget = "IMU_GYRO_X"\nstart_s = 1.0\ncount = 1\n')
+    # across processes a [[faults]] table is refused after the directory was claimed, before any file
+    p = _bench("run", faulty, "--out", out, "-q", "--no-plot", "--force", "-i", "virtual", "-c", "x")
+    assert p.returncode == 2 and "[[faults]]" in _one_line(p.stderr)
+    assert _digest(out) == before
+    assert not list(tmp_path.glob("D.replaced-*"))
+
+
+def test_default_run_directories_are_unique_and_made_here(tmp_path):
+    made = {runner.default_out_dir("x", root=tmp_path) for _ in range(5)}  # all within one second
+    assert len(made) == 5 and all(p.is_dir() and p.parent == tmp_path for p in made)
+    assert all(p.name.startswith("x-") for p in made)
+
+
+def test_default_run_directory_through_the_cli(tmp_path, scenarios):
+    _, b = scenarios
+    for _ in range(2):
+        assert _bench("run", b, "-q", "--no-plot", cwd=tmp_path).returncode == 0
+    dirs = sorted((tmp_path / "runs").iterdir())
+    assert len(dirs) == 2 and all((d / "manifest.json").is_file() for d in dirs)
+
+
+class _Boom(Exception):
+    pass
+
+
+def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path):
+    target = tmp_path / "result.json"
+    target.write_text("old\n")
+    with pytest.raises(_Boom):
+        with rundir.atomic_open(target) as f:
+            f.write("half of the new")
+            raise _Boom()
+    assert target.read_text() == "old\n"
+    assert os.listdir(tmp_path) == ["result.json"]  # no temporary file left behind
+    rundir.atomic_write_text(target, "new\n")
+    assert target.read_text() == "new\n" and os.listdir(tmp_path) == ["result.json"]
