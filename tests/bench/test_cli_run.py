@@ -109,3 +109,78 @@ def test_bad_scenario_exit_2_one_line(tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "warmup_us" in lines[0] and "warmup_ug" in lines[0], p.stderr
     assert "Traceback" not in p.stderr
+
+
+# ------------------------------------------------------------------ file-system problems (issue 13, item 6)
+SHORT = '[site]\nlatitude_deg = 36.37\n[alignment]\ninitial = "given"\nfine_s = 3.0\n'
+
+
+def _one_line_2(p):
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("case", ["out-is-a-file", "out-under-a-file", "out-in-proc", "json-is-a-directory",
+                                  "json-in-proc", "json-under-a-file"])
+def test_file_system_problems_are_refused_before_the_run(tmp_path, case):
+    scen = tmp_path / "s.toml"
+    scen.write_text(SHORT)
+    afile = tmp_path / "afile"
+    afile.write_text("not a directory\n")
+    out = tmp_path / "out"
+    args = {"out-is-a-file": ["--out", afile], "out-under-a-file": ["--out", afile / "sub"],
+            "out-in-proc": ["--out", "/proc/imu-bench-test"],
+            "json-is-a-directory": ["--out", out, "--json", tmp_path],
+            "json-in-proc": ["--out", out, "--json", "/proc/imu-bench-test.json"],
+            "json-under-a-file": ["--out", out, "--json", afile / "r.json"]}[case]
+    p = subprocess.run([IMU_BENCH, "run", str(scen), "--no-plot", "-q", *map(str, args)],
+                       capture_output=True, text=True, timeout=120)
+    line = _one_line_2(p)
+    assert ("--out" if case.startswith("out") else "--json") in line
+    assert not out.exists()  # refused up front: no run was started
+    assert afile.read_text() == "not a directory\n"
+
+
+def test_a_write_that_fails_after_the_run_keeps_the_run_and_exits_2(tmp_path):
+    scen = tmp_path / "s.toml"
+    scen.write_text(SHORT)
+    out = tmp_path / "out"
+    p = subprocess.run([IMU_BENCH, "run", str(scen), "--no-plot", "-q", "--out", str(out), "--json", "/dev/full"],
+                       capture_output=True, text=True, timeout=120)
+    line = _one_line_2(p)
+    assert "--json /dev/full" in line and str(out) in line
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "complete" and json.loads((out / "result.json").read_text())["verdict"] == "pass"
+
+
+def test_stdout_on_a_full_device_is_one_line_exit_2(tmp_path):
+    scen = tmp_path / "s.toml"
+    scen.write_text(SHORT)
+    out = tmp_path / "out"
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([IMU_BENCH, "run", str(scen), "--no-plot", "--out", str(out)], stdout=full,
+                           stderr=subprocess.PIPE, text=True, timeout=120)
+    p.stdout = ""
+    assert "stdout" in _one_line_2(p)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"  # the run is kept
+
+
+@pytest.mark.parametrize("cmd", ["record", "replay"])
+def test_record_and_replay_to_proc_are_one_line_exit_2(tmp_path, cmd):
+    src = tmp_path / "a.log"
+    src.write_text("(0.000000) vcan0 123#00 R\n")
+    args = {"record": ["record", "-i", "virtual", "-c", "x", "--out", "/proc/x.log", "--duration", "0.1"],
+            "replay": ["replay", str(src), "--asap", "--out", "/proc/x.log"]}[cmd]
+    p = subprocess.run([IMU_BENCH, *args], capture_output=True, text=True, timeout=60)
+    assert "/proc/x.log" in _one_line_2(p)
+
+
+def test_record_refuses_to_overwrite_an_existing_log(tmp_path):
+    out = tmp_path / "cap.log"
+    out.write_text("(0.000000) vcan0 123#00 R\n")
+    p = subprocess.run([IMU_BENCH, "record", "-i", "virtual", "-c", "x", "--out", str(out), "--duration", "0.1"],
+                       capture_output=True, text=True, timeout=60)
+    assert "already exists" in _one_line_2(p)
+    assert out.read_text() == "(0.000000) vcan0 123#00 R\n"
