@@ -68,18 +68,21 @@ def run(args) -> int:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     if args.out.suffix.lower() not in LOG_SUFFIXES:
         raise InputError(f"--out: {args.out.suffix or 'no suffix'!r} is not a python-can log format ({', '.join(LOG_SUFFIXES)})")
-    if args.out.exists() and not args.force and args.out.is_file():
+    if not args.force and args.out.is_file() and args.out.stat().st_size > 0:  # an empty file holds nothing to lose
         raise InputError(f"--out {args.out}: already exists; give a new file, or --force to overwrite it")
     check_output_file(args.out, "--out")  # a directory, a path under a file, /proc: refused before the bus
     contract = dbc.load(args.layout)
     summary = Summary(contract)
     # from the log's creation on, SIGINT / SIGTERM only stop the loop: every frame received is kept
     with StopSignals() as stop:
+        existed = args.out.exists()
         rec = Recorder(args.out)
         try:
             bus = open_bus(BusSpec.from_args(args, fd=args.fd or contract.is_fd))
         except BaseException:
             rec.close()
+            if not existed and rec.frames == 0:  # the empty log this call made: gone with the error
+                args.out.unlink(missing_ok=True)
             raise
         t_end = time.monotonic() + args.duration if args.duration else None
         try:

@@ -207,10 +207,37 @@ def is_run_file(name: str) -> bool:
 class RunDir:
     """A run directory this process owns: locked until :meth:`release`."""
 
-    def __init__(self, path: Path, lock_fd: int, replaced: Path | None):
+    def __init__(self, path: Path, lock_fd: int, replaced: Path | None, created: bool = False):
         self.path = path
         self._lock_fd = lock_fd
         self.replaced = replaced  # the previous run, moved aside by --force, deleted on commit
+        self.created = created  # this call made the directory (it was empty before in any case)
+
+    def discard_if_nothing_recorded(self, log_name: str) -> bool:
+        """A run that failed before its first frame leaves nothing behind: not even a "previous run".
+
+        Only this run's files are here (the directory was empty or new when claimed); they are
+        removed when the frames log is missing or empty. Returns whether they were.
+        """
+        log = self.path / log_name
+        try:
+            if log.exists() and log.stat().st_size > 0:
+                return False
+            for n in os.listdir(self.path):
+                p = self.path / n
+                if n != LOCK_NAME and p.is_file() and not p.is_symlink():
+                    p.unlink()
+            if self.created or self.replaced is not None:
+                (self.path / LOCK_NAME).unlink(missing_ok=True)
+                self.path.rmdir()
+            self.created = False
+        except OSError:
+            return False
+        if self.replaced is not None:  # --force: the previous run goes back where it was
+            with contextlib.suppress(OSError):
+                os.rename(self.replaced, self.path)
+                self.replaced = None
+        return True
 
     def commit(self) -> None:
         """The run's manifest is final: a previous run moved aside by ``force`` can go now."""
@@ -272,7 +299,8 @@ def _lock(path: Path, flag: str) -> int:
     return fd
 
 
-def _make_dir(path: Path, flag: str) -> None:
+def _make_dir(path: Path, flag: str) -> bool:
+    """Make ``path`` (and its parents); True if this call made it."""
     from bench.errors import InputError
 
     if path.exists() and not path.is_dir():
@@ -283,7 +311,13 @@ def _make_dir(path: Path, flag: str) -> None:
     if anc != path and not anc.is_dir():
         raise InputError(f"{flag} {path}: {anc} is a file, not a directory")
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.mkdir()
+        return True
+    except FileExistsError:
+        if not path.is_dir():
+            raise InputError(f"{flag} {path}: is a file, not a directory") from None
+        return False
     except OSError as err:
         raise InputError(f"{flag} {path}: cannot create the run directory: {_reason(err)}") from None
 
@@ -300,7 +334,7 @@ def claim(path: Path, *, force: bool = False, flag: str = "--out") -> RunDir:
     from bench.errors import InputError
 
     path = Path(path)
-    _make_dir(path, flag)
+    created = _make_dir(path, flag)
     fd = _lock(path, flag)
     try:
         entries = sorted(n for n in os.listdir(path) if n != LOCK_NAME)
@@ -308,7 +342,7 @@ def claim(path: Path, *, force: bool = False, flag: str = "--out") -> RunDir:
         os.close(fd)
         raise InputError(f"{flag} {path}: cannot read the run directory: {_reason(err)}") from None
     if not entries:
-        return RunDir(path, fd, None)
+        return RunDir(path, fd, None, created)
     is_run = "manifest.json" in entries or any(is_run_file(n) for n in entries)
     if not force:
         os.close(fd)

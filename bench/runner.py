@@ -137,7 +137,10 @@ def run(scenario, opts: RunOptions) -> dict:
             rd.commit()  # the manifest is final ("interrupted"): this run replaced the previous one
             raise
         except BaseException as err:
-            mark_failed(rd.path / "manifest.json", err)
+            # failed before its first frame (a bad fault table, a bus that does not open): nothing is
+            # left that a later run would have to --force away; later: the manifest says "failed"
+            if not (isinstance(err, BenchError) and rd.discard_if_nothing_recorded(opts.log_name)):
+                mark_failed(rd.path / "manifest.json", err)
             raise
         finally:
             rd.release()

@@ -176,3 +176,19 @@ def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path):
     assert os.listdir(tmp_path) == ["result.json"]  # no temporary file left behind
     rundir.atomic_write_text(target, "new\n")
     assert target.read_text() == "new\n" and os.listdir(tmp_path) == ["result.json"]
+
+
+def test_a_run_refused_before_its_first_frame_leaves_nothing_to_force_away(tmp_path, scenarios):
+    _, b = scenarios
+    bad = tmp_path / "bad.toml"
+    # the fault table is checked by the runner once the manifest exists (it records the faults)
+    bad.write_text(SCEN_B + '[[faults]]\nkind = "dorp"\nstart_s = 1.0\n')
+    out = tmp_path / "D"
+    p = _bench("run", bad, "--out", out, "-q", "--no-plot")
+    assert p.returncode == 2 and "dorp" in _one_line(p.stderr)
+    assert not out.exists()
+    kept = tmp_path / "E"
+    kept.mkdir()  # an empty directory given by the user stays, with no run in it (the lock file is no run)
+    assert _bench("run", bad, "--out", kept, "-q", "--no-plot").returncode == 2
+    assert kept.is_dir() and set(os.listdir(kept)) <= {".lock"}
+    assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
