@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo
+	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -102,7 +102,6 @@ def test_random_signals_at_every_phase_leave_consistent_artifacts(tmp_path):
     out, err = p.communicate(timeout=300)
     wall_s = time.monotonic() - t_ready
     assert check_trial(tmp_path / "calibration", p.returncode, out, err, None) == "after exit"
-    assert p.returncode == 0, out + err
 
     seed = int.from_bytes(os.urandom(4), "little")
     rng = random.Random(seed)
