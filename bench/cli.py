@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     # signals first, before the heavy imports: from here on SIGINT / SIGTERM end in one line, 130 / 143
-    from bench.rundir import GUARD, Interrupted, NamedStdout
+    from bench.sigguard import GUARD, Interrupted, NamedStdout
 
     GUARD.install()
     real_stdout = sys.stdout
@@ -89,7 +89,7 @@ def _quiet_stdout() -> None:
 
 def _main(argv: list[str] | None) -> int:
     from bench.errors import BenchError
-    from bench.rundir import flush_stdout, one_line
+    from bench.sigguard import flush_stdout, one_line
     import dbc
 
     # python-can logs a warning before raising on a bus it cannot open; the raised error is our one line
@@ -104,7 +104,7 @@ def _main(argv: list[str] | None) -> int:
     except (BenchError, dbc.DbcError) as err:
         _say(f"imu-bench: {err}")
         return int(getattr(err, "exit_status", 2))
-    except KeyboardInterrupt as sig:  # bench.rundir.Interrupted (SIGINT or SIGTERM) or a bare KeyboardInterrupt
+    except KeyboardInterrupt as sig:  # bench.sigguard.Interrupted (SIGINT or SIGTERM) or a bare KeyboardInterrupt
         name = getattr(sig, "signal_name", "SIGINT")
         _say(f"imu-bench: interrupted by {name}")
         return int(getattr(sig, "exit_status", 130))

@@ -62,7 +62,8 @@ def run(args) -> int:
 
     import dbc
     from bench.recorder import LOG_SUFFIXES, Recorder, StopSignals
-    from bench.rundir import EXIT_STATUS, check_output_file
+    from bench.rundir import check_output_file
+    from bench.sigguard import EXIT_STATUS
 
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")

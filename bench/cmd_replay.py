@@ -201,7 +201,7 @@ def run(args) -> int:
               f"{st.unknown}, wrong length {st.undecodable}, rewritten {st.rewritten}, re-signed {st.resigned}, "
               f"error frames skipped {st.error_frames_skipped}, other channels skipped {st.channel_skipped}")
     if stats.stopped:  # SIGINT / SIGTERM: the frames sent so far are counted above; one line, 130 / 143
-        from bench.rundir import EXIT_STATUS, GUARD
+        from bench.sigguard import EXIT_STATUS, GUARD
 
         name = GUARD.caught or "SIGINT"
         print(f"imu-bench: replay stopped by {name}", file=__import__("sys").stderr)

@@ -45,7 +45,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from bench.rundir import GUARD, check_output_file
+    from bench.rundir import check_output_file
+    from bench.sigguard import GUARD
     from bench.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -68,7 +69,7 @@ def run(args) -> int:
 def _run_and_report(args, scenario, bus, speed) -> int:
     from bench import runner
     from bench.report import summary_table, write_json
-    from bench.rundir import GUARD, flush_stdout
+    from bench.sigguard import GUARD, flush_stdout
 
     out = args.out or runner.default_out_dir(scenario.name)
     opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,

@@ -178,14 +178,14 @@ class Manifest:
 class StopSignals:
     """Turn SIGINT and SIGTERM into a flag while recording; the loop checks it after every step.
 
-    Under the command-line entry points the process-wide :data:`bench.rundir.GUARD` is installed
+    Under the command-line entry points the process-wide :data:`bench.sigguard.GUARD` is installed
     from the first line of ``main()``; inside this block it only sets its flag (deferred), and a
     signal caught earlier (during start-up) stops the loop before its first step. Without the
     guard (library use) this installs flag handlers of its own for the block.
     """
 
     def __init__(self):
-        from bench.rundir import GUARD
+        from bench.sigguard import GUARD
 
         self._guard = GUARD
         self._own: str | None = None

@@ -1,12 +1,8 @@
-"""A command's life cycle: signals from the first line of main(), owned run directories, atomic writes.
+"""A run's directory and files: owned run directories, atomic writes, write probes.
 
-This module is imported by the command-line entry points before anything heavy, so it imports
-only the standard library.
+Standard library only. The signal guard (SIGINT / SIGTERM over a command's whole life) is in
+:mod:`bench.sigguard`.
 
-- :data:`GUARD` handles SIGINT and SIGTERM over a command's whole life. Installed first thing in
-  ``main()``; a signal then raises :class:`Interrupted` (one line, exit status 130 / 143) unless
-  the command is inside :meth:`SignalGuard.deferred`, where the signal only sets a flag that the
-  run loop and the finalisation check at safe points.
 - :func:`claim` makes or takes a run directory: locked (``flock`` on ``.lock`` inside it, held
   for the whole run), refused when another run holds it or when it holds a previous run (unless
   ``force``; a forced replacement moves the previous run aside in one rename and deletes it only
@@ -22,93 +18,16 @@ import errno
 import fnmatch
 import os
 import shutil
-import signal
 import stat
-import sys
 import tempfile
 from pathlib import Path
 
-EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143}
+from bench.sigguard import one_line
+
 LOCK_NAME = ".lock"
 # what a run writes at the top of its directory (a forced replacement deletes nothing else)
 RUN_FILE_PATTERNS = ("manifest.json", "result.json", "*.json", "frames.*", "truth.csv", "timeline.csv", "plot.png",
                      "*.out", "*.ready", "*.tmp", LOCK_NAME)
-
-
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM outside a deferred section: the command stops (exit status 130 / 143).
-
-    A KeyboardInterrupt, so that no ``except Exception`` swallows it and code that already stops
-    cleanly on Ctrl-C (``vcan exec`` forwards it to its child) does the same on SIGTERM.
-    """
-
-    def __init__(self, signal_name: str):
-        super().__init__(signal_name)
-        self.signal_name = signal_name
-        self.exit_status = EXIT_STATUS.get(signal_name, 130)
-
-
-class SignalGuard:
-    """SIGINT and SIGTERM for a command's whole life: raise at once, or only set a flag (deferred)."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.caught: str | None = None  # the first signal seen
-        self.installed = False
-        self._deferring = 0
-        self._old: dict = {}
-
-    def install(self) -> "SignalGuard":
-        """Take over SIGINT and SIGTERM (main thread only; elsewhere a no-op). Clears :attr:`caught`."""
-        self.caught = None
-        self._deferring = 0
-        if self.installed:
-            return self
-        try:
-            for s in self.SIGNALS:
-                self._old[s] = signal.signal(s, self._handle)
-        except ValueError:  # not the main thread: whoever runs us handles signals
-            return self
-        self.installed = True
-        return self
-
-    def uninstall(self) -> None:
-        """Give the previous handlers back (a command run in-process, e.g. from a test, leaves none behind)."""
-        if self.installed:
-            for s, h in self._old.items():
-                signal.signal(s, h)
-            self._old.clear()
-            self.installed = False
-        self._deferring = 0
-
-    def _handle(self, signum, _frame) -> None:
-        name = signal.Signals(signum).name
-        if self.caught is None:
-            self.caught = name
-        if self._deferring == 0:
-            raise Interrupted(name)
-
-    @property
-    def deferring(self) -> bool:
-        return self._deferring > 0
-
-    @contextlib.contextmanager
-    def deferred(self):
-        """Inside: a signal only sets :attr:`caught`; the code checks it at its safe points."""
-        self._deferring += 1
-        try:
-            yield self
-        finally:
-            self._deferring -= 1
-
-    def check(self) -> None:
-        """Raise :class:`Interrupted` for a signal caught while deferred (outside a deferred section)."""
-        if self.caught is not None and self._deferring == 0:
-            raise Interrupted(self.caught)
-
-
-GUARD = SignalGuard()
 
 
 # ------------------------------------------------------------------ atomic writes and write probes
@@ -408,41 +327,3 @@ def mark_failed(path: Path, err: BaseException) -> None:
     content.update(status="failed", error=one_line(err), ended_utc=_dt.datetime.now(_dt.timezone.utc).isoformat())
     with contextlib.suppress(OSError):
         atomic_write_text(Path(path), json.dumps(content, indent=2, default=str) + "\n")
-
-
-def one_line(err: BaseException) -> str:
-    """An OSError as one line: the file and the reason, never a traceback."""
-    if isinstance(err, OSError):
-        where = f"{err.filename}: " if err.filename else ""
-        return f"{where}{err.strerror or err}"
-    return str(err).splitlines()[0] if str(err) else type(err).__name__
-
-
-class NamedStdout:
-    """stdout whose write errors name it ("stdout: No space left on device"), for the one-line error."""
-
-    def __init__(self, f):
-        self._f = f
-
-    def write(self, s):
-        try:
-            return self._f.write(s)
-        except OSError as err:
-            raise OSError(err.errno, err.strerror or str(err), "stdout") from None
-
-    def flush(self):
-        try:
-            return self._f.flush()
-        except OSError as err:
-            raise OSError(err.errno, err.strerror or str(err), "stdout") from None
-
-    def __getattr__(self, name):
-        return getattr(self._f, name)
-
-
-def flush_stdout() -> None:
-    """Flush stdout now: a full or closed stdout is an OSError naming "stdout" here, not a traceback at exit."""
-    try:
-        sys.stdout.flush()
-    except OSError as err:
-        raise OSError(err.errno, err.strerror or str(err), "stdout") from None

@@ -72,7 +72,7 @@ def default_out_dir(name: str, root: Path = Path("runs")) -> Path:
 
 def _signal_caught() -> str | None:
     """A SIGINT / SIGTERM the command's guard caught while it was deferred (None without the guard)."""
-    from bench.rundir import GUARD
+    from bench.sigguard import GUARD
 
     return GUARD.caught if GUARD.installed else None
 
@@ -121,7 +121,8 @@ def run(scenario, opts: RunOptions) -> dict:
     run, a previous run refused unless ``opts.force``). From then on SIGINT / SIGTERM only set a
     flag: the loop stops at its next sample and the finalisation marks the run "interrupted".
     """
-    from bench.rundir import GUARD, claim, mark_failed
+    from bench.rundir import claim, mark_failed
+    from bench.sigguard import GUARD
 
     contract = dbc.load(scenario.imu.layout)
     with GUARD.deferred():
