@@ -53,20 +53,25 @@ def main(argv: list[str] | None = None) -> int:
     GUARD.install()
     real_stdout = sys.stdout
     sys.stdout = NamedStdout(real_stdout)
+    status = 130
     try:
         try:
-            return _main(argv)
+            status = _main(argv)
         except Interrupted as sig:
+            status = sig.exit_status
             _say(f"imu-bench: interrupted by {sig.signal_name}")
-            return sig.exit_status
         finally:
             _quiet_stdout()
     except Interrupted as sig:  # a second signal while the first one's line was written
-        return sig.exit_status
+        status = sig.exit_status
     finally:
-        GUARD.uninstall()
+        if argv is None:  # the command itself: its status is decided, a late signal must not change it
+            GUARD.exit_with(status)
+        else:  # called in-process (tests, scripts): give the caller its handlers back
+            GUARD.uninstall()
         if isinstance(sys.stdout, NamedStdout):
             sys.stdout = real_stdout
+    return status
 
 
 def _say(line: str) -> None:

@@ -62,6 +62,19 @@ class SignalGuard:
             self.installed = False
         self._deferring = 0
 
+    def exit_with(self, status: int) -> None:
+        """The command is done and its exit status decided (the files agree with it): a signal
+        during the interpreter's teardown is ignored rather than turned into -15 or a traceback.
+
+        Ignored, not handled: the interpreter resets Python-level handlers to the default late in
+        its shutdown, but leaves an ignored signal ignored. SIGKILL still stops a stuck teardown.
+        """
+        with contextlib.suppress(ValueError):
+            for s in self.SIGNALS:
+                signal.signal(s, signal.SIG_IGN)
+        self.installed = False
+        self._old.clear()
+
     def _handle(self, signum, _frame) -> None:
         name = signal.Signals(signum).name
         if self.caught is None:

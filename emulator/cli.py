@@ -227,28 +227,36 @@ def main(argv: list[str] | None = None) -> int:
             old[s] = signal.signal(s, _early_handler)
         except ValueError:  # not the main thread (embedded use)
             pass
+    status = 130
     try:
         try:
             args = build_parser().parse_args(argv)
             # python-can logs a warning before raising on a bus it cannot open: the raised error is our one line
             logging.getLogger("can").addHandler(logging.NullHandler())
             logging.getLogger("can").propagate = False
-            return _run(args)
+            status = _run(args)
         except UsageError as err:
+            status = 2
             print(f"{PROG}: {err}", file=sys.stderr)
-            return 2
         except OSError as err:  # a file-system error not foreseen: one line, never a traceback
+            status = 2
             where = f"{err.filename}: " if err.filename else ""
             print(f"{PROG}: {where}{err.strerror or err}", file=sys.stderr)
-            return 2
         except _Interrupted as sig:
+            status = SIGNAL_EXIT[sig.args[0]]
             print(f"{PROG}: interrupted by {sig.args[0]}", file=sys.stderr)
-            return SIGNAL_EXIT[sig.args[0]]
     except _Interrupted as sig:  # a second signal while the first one's line was written
-        return SIGNAL_EXIT[sig.args[0]]
+        status = SIGNAL_EXIT[sig.args[0]]
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        if argv is None and old:
+            # the program itself: its status is decided; a signal in the interpreter's teardown is
+            # ignored (an ignored signal stays ignored through the shutdown; a handler would not)
+            for s in old:
+                signal.signal(s, signal.SIG_IGN)
+        else:  # called in-process: the caller's handlers back
+            for s, h in old.items():
+                signal.signal(s, h)
+    return status
 
 
 if __name__ == "__main__":

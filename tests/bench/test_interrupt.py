@@ -186,3 +186,19 @@ def test_emulator_signal_during_start_up(tmp_path, sig):
     assert p.returncode == STATUS[sig], (p.returncode, stderr)
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and sig.name in lines[0], stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_replay_to_a_bus_stopped_by_a_signal(tmp_path, sig):
+    # 30 s of frames replayed in real time on the virtual bus: still playing when the signal comes,
+    # or still starting; either way one line and the signal's status
+    log = tmp_path / "long.log"
+    log.write_text("".join(f"({t * 0.1:.6f}) vcan0 123#{t % 256:02X} R\n" for t in range(300)))
+    p = _start_ready([IMU_BENCH, "replay", str(log), "-i", "virtual", "-c", f"rp-{os.getpid()}", "-q"])
+    time.sleep(0.5)  # not a readiness wait: any moment of the replay's life must do
+    p.send_signal(sig)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == STATUS[sig], (p.returncode, stderr)
+    assert "Traceback" not in stdout + stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and sig.name in lines[0], stderr
