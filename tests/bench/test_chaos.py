@@ -2,7 +2,8 @@
 
 Each trial starts `imu-bench run` on a short scenario, waits for the ready signal (the process
 catches SIGINT and SIGTERM: /proc/<pid>/status, SigCgt), then sends a random signal after a
-random delay drawn from [0, 1.2 x the wall time of one whole run measured on this host first],
+random delay drawn from [0, 1.2 x the wall time of one whole run measured on this host first]
+(stratified: one delay in each of 30 equal slices),
 so the signals land in start-up (imports, scenario, directory), in the run and in the
 finalisation (timeline, plot, result, manifest), and some after the end. After each trial:
 
@@ -94,23 +95,32 @@ def check_trial(out: Path, rc: int, stdout: str, stderr: str, sig: str | None) -
     return "after exit"
 
 
+@pytest.mark.slow  # 30 whole runs: about 80 s on a quiet 2-core host, twice that on a loaded one
 def test_random_signals_at_every_phase_leave_consistent_artifacts(tmp_path):
     scen = tmp_path / "short.toml"
     scen.write_text(SCEN)
-    # measure this host: one whole run, from the ready signal to its exit
-    p, t_ready = start(scen, tmp_path / "calibration")
-    out, err = p.communicate(timeout=300)
-    wall_s = time.monotonic() - t_ready
-    assert check_trial(tmp_path / "calibration", p.returncode, out, err, None) == "after exit"
+    # measure this host: one whole run, from the ready signal to its exit, after a first run that
+    # warms the file cache (a cold first run is slower and would push the delays past the end)
+    walls = []
+    for name in ("warm-up", "calibration"):
+        p, t_ready = start(scen, tmp_path / name)
+        out, err = p.communicate(timeout=300)
+        walls.append(time.monotonic() - t_ready)
+        assert check_trial(tmp_path / name, p.returncode, out, err, None) == "after exit"
+    wall_s = walls[-1]
 
     seed = int.from_bytes(os.urandom(4), "little")
     rng = random.Random(seed)
+    # stratified: one delay drawn in each of TRIALS equal slices of [0, 1.2 x wall_s], in random order,
+    # so that every phase gets its share whatever the draw
+    strata = [(i + rng.random()) / TRIALS * 1.2 * wall_s for i in range(TRIALS)]
+    rng.shuffle(strata)
     phases: dict[str, int] = {}
     failures = []
     t_all = time.monotonic()
     for i in range(TRIALS):
         sig = rng.choice([signal.SIGINT, signal.SIGTERM])
-        delay_s = rng.uniform(0.0, 1.2 * wall_s)
+        delay_s = strata[i]
         run_dir = tmp_path / f"t{i:02d}"
         p, t_ready = start(scen, run_dir)
         while time.monotonic() - t_ready < delay_s and p.poll() is None:
