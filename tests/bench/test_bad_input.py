@@ -85,7 +85,8 @@ def _cases(f: dict, d: Path) -> dict:
         "scenario missing": ([b("imu-bench"), "run", str(d / "missing.toml"), "--out", run_dir],
                              "scenario file not found"),
         "scenario not TOML": ([b("imu-bench"), "run", f["not_toml.toml"], "--out", run_dir], "not TOML"),
-        "scenario bad fault": ([b("imu-bench"), "run", f["bad_fault.toml"], "--out", run_dir],
+        # its own directory: it claims (locks) it, and the cases run concurrently
+        "scenario bad fault": ([b("imu-bench"), "run", f["bad_fault.toml"], "--out", run_dir + "-fault"],
                                "faults[0].kind: unknown fault kind 'dorp'; did you mean 'drop'?"),
         # DBC files
         "dbc missing": ([b("imu-bench"), "replay", f["good.log"], "--out", out, "--dbc", str(d / "none.dbc")],
