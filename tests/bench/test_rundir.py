@@ -192,3 +192,22 @@ def test_a_run_refused_before_its_first_frame_leaves_nothing_to_force_away(tmp_p
     assert _bench("run", bad, "--out", kept, "-q", "--no-plot").returncode == 2
     assert kept.is_dir() and set(os.listdir(kept)) <= {".lock"}
     assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
+
+
+def test_a_killed_run_leaves_no_stale_lock(tmp_path, scenarios):
+    a, b = scenarios
+    out = tmp_path / "D"
+    p = subprocess.Popen([IMU_BENCH, "run", str(a), "--out", str(out), "--no-plot", "-q"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while not (out / "manifest.json").exists():
+        assert p.poll() is None and time.monotonic() - t0 < 120
+        time.sleep(0.01)
+    p.kill()  # SIGKILL: no handler runs; the kernel drops the flock with the process
+    p.wait(30)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "running"
+    q = _bench("run", b, "--out", out, "-q", "--no-plot")
+    assert q.returncode == 2 and "holds a previous run" in _one_line(q.stderr)  # not "in use"
+    q = _bench("run", b, "--out", out, "-q", "--no-plot", "--force")
+    assert q.returncode == 0, q.stdout + q.stderr
+    assert json.loads((out / "manifest.json").read_text())["scenario"] == "other"
