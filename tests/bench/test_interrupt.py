@@ -202,3 +202,15 @@ def test_replay_to_a_bus_stopped_by_a_signal(tmp_path, sig):
     assert "Traceback" not in stdout + stderr
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and sig.name in lines[0], stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("cmd", [["oracle", "paper-fig6-8"], ["scenarios"]])
+def test_every_command_handles_a_signal_from_its_first_line(cmd, sig):
+    # sent the moment the handlers are in place: the command is still importing its modules
+    # (a few tenths of a second on this kind of host before it would print anything)
+    p = _start_ready([IMU_BENCH, *cmd])
+    p.send_signal(sig)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == STATUS[sig], (p.returncode, stderr)
+    assert stderr.strip() == f"imu-bench: interrupted by {sig.name}" and "Traceback" not in stdout
