@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo
+	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo --force
 
 test: $(STAMP)
 	IMU_BENCH_INSTALL=1 $(BIN)/python -m pytest
