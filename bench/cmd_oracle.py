@@ -54,12 +54,20 @@ def run(args) -> int:
     t = np.array(times, float)
     p = oracle.predict(s, t)
     tol = oracle.tolerance(s, t)
-    from bench.verdict import swallow_warning
+    from bench.verdict import sensitivity, swallow_warning
 
     mde = oracle.minimum_detectable(s, t, tol.confidence_sigma)
     eff = oracle.effect(s, t)
     # the scenario as loaded: does its band swallow its own effect at the end, is the model valid there
-    warn = swallow_warning(s, s.t_end_s)  # the verdict's own rule and bands
+    # the verdict's own rule and bands: every angle swallowed (a run cannot pass), else the heading
+    # alone (what every shipped scenario tests: a DUT without the heading effect would pass too)
+    warn = swallow_warning(s, s.t_end_s)
+    sens = sensitivity(s, s.t_end_s)
+    if warn is None and not sens["heading"]["discriminates"]:
+        h = sens["heading"]
+        warn = (f"warning: {s.name}: at t = {s.t_end_s:.2f} s the heading band +/- {h['min_detectable_rad'] * 1e3:.4g} mrad "
+                f"(k = {h['k']:.2f}) swallows the predicted effect {abs(h['predicted_effect_rad']) * 1e3:.4g} mrad: "
+                f"this scenario cannot tell a correct DUT from one without the heading effect")
     invalid = oracle.validity(s, sorted(set(times) | {s.t_end_s}))
     if warn:
         print(warn, file=sys.stderr)

@@ -161,6 +161,9 @@ def _check_out(args, src: Path, is_stimulus: bool) -> None:
         raise InputError(f"--out {out} already exists; give a new file, or --force to replace it")
     if out.is_dir():
         raise InputError(f"--out {out} is a directory; give a log file name")
+    from bench.rundir import check_output_file
+
+    check_output_file(out, "--out")  # /proc, under a file, not writable: refused before anything is read
     log = src
     if src.is_dir():
         from bench.replay import RunRecording

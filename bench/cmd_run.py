@@ -55,11 +55,6 @@ def run(args) -> int:
     preflight_run(args, scenario)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
-    from bench.verdict import swallow_warning
-
-    warning = swallow_warning(scenario, args.duration)  # before the run: a pass would say nothing
-    if warning:
-        print(warning, file=sys.stderr)
     if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:
         raise InputError("--dut external needs a real bus: give -i and -c")
     bus = None
@@ -68,6 +63,11 @@ def run(args) -> int:
     speed = args.speed if args.speed is not None else float(getattr(scenario.run, "speed", 1.0) or 1.0)
     if args.json is not None:  # refused before the run, not after it
         check_output_file(args.json, "--json")
+    from bench.verdict import swallow_warning
+
+    warning = swallow_warning(scenario, args.duration)  # after every refusal, before the run: a pass would say nothing
+    if warning:
+        print(warning, file=sys.stderr)
     # from the run directory's creation to the last line printed, a signal only sets a flag: the run
     # stops at its next sample and is finalised "interrupted", or, once committed, its verdict stands
     with GUARD.deferred():

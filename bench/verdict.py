@@ -247,22 +247,17 @@ def sensitivity(scenario: Scenario | str, t_final_s: float | None = None, *, tim
 
 
 def swallow_warning(scenario: Scenario | str, t_final_s: float | None = None) -> str | None:
-    """One line when the final band swallows the predicted effect: of the heading (what every
-    shipped scenario tests), or of every angle (then a run can fail but never pass); None otherwise.
-    The same rule and bands as the verdict (``sensitivity``); ``imu-bench oracle`` and ``run`` print it."""
+    """One line when no angle's final band is narrower than its predicted effect: a run can then
+    fail but never pass (inconclusive). The verdict's own rule and bands (``sensitivity``);
+    ``imu-bench run`` and ``imu-bench oracle`` print it. Per-angle figures: ``sensitivity``."""
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario
     sens = sensitivity(s, t_final_s)
-    blind = [a for a, v in sens.items() if not v["discriminates"]]
-    if "heading" not in blind and len(blind) < len(sens):
+    if any(v["discriminates"] for v in sens.values()):
         return None
-    parts = ", ".join(f"{a} {_fmt(a, abs(sens[a]['predicted_effect_rad']))} vs {_fmt(a, sens[a]['min_detectable_rad'])}"
-                      for a in blind)
-    if len(blind) == len(sens):
-        consequence = "on every angle; a run can fail but not pass (inconclusive)"
-    else:
-        consequence = "of the heading; this scenario cannot tell a correct DUT from one without the heading effect"
-    return (f"warning: {s.name}: the band swallows the predicted effect {consequence} "
-            f"(effect vs minimum detectable error: {parts})")
+    parts = ", ".join(f"{a} {_fmt(a, abs(v['predicted_effect_rad']))} vs {_fmt(a, v['min_detectable_rad'])}"
+                      for a, v in sens.items())
+    return (f"warning: {s.name}: the band swallows the predicted effect on every angle (effect vs minimum detectable "
+            f"error: {parts}); a run can fail but not pass (inconclusive)")
 
 
 def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, timeline: Mapping[str, Any] | None = None,

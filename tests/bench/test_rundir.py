@@ -141,7 +141,7 @@ def test_force_that_fails_before_writing_puts_the_previous_run_back(tmp_path, sc
     faulty = tmp_path / "faulty.toml"
     faulty.write_text(SCEN_B + '[[faults]]\nkind = "drop"\ntarget = "IMU_GYRO_X"\nstart_s = 1.0\ncount = 1\n')
     # across processes a [[faults]] table is refused after the directory was claimed, before any file
-    p = _bench("run", faulty, "--out", out, "-q", "--no-plot", "--force", "-i", "virtual", "-c", "x")
+    p = _bench("run", faulty, "--out", out, "-q", "--no-plot", "--force", "-i", "socketcan", "-c", "vcan9")
     assert p.returncode == 2 and "[[faults]]" in _one_line(p.stderr)
     assert _digest(out) == before
     assert not list(tmp_path.glob("D.replaced-*"))
