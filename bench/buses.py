@@ -110,5 +110,26 @@ def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
         raise BusError(f"cannot open CAN bus, {where}: {reason}") from err
 
 
+def open_recording_bus(spec: BusSpec):
+    """The bus the bench records from. On SocketCAN the bench's own drop-counting reader
+    (bench.rx_socketcan: kernel receive-queue drops counted, a large receive buffer), which has
+    ``rx_dropped_frames``; elsewhere python-can's bus, where drops cannot be told (None)."""
+    if spec.interface != "socketcan" or spec.channel is None or spec.extra:
+        return open_bus(spec)
+    from bench.rx_socketcan import DropCountingReader
+
+    try:
+        return DropCountingReader(str(spec.channel), fd=spec.fd)
+    except OSError as err:
+        reason = "no such device" if err.errno == 19 else (err.strerror or type(err).__name__)
+        raise BusError(f"cannot open CAN bus, interface 'socketcan' channel {spec.channel!r}: {reason}") from err
+
+
+def rx_dropped_frames(bus) -> int | None:
+    """Frames the receiving side lost before the bench read them; None when the interface cannot tell."""
+    n = getattr(bus, "rx_dropped_frames", None)
+    return None if n is None else int(n)
+
+
 def unique_virtual_channel(prefix: str = "imu-bench") -> str:
     return f"{prefix}-{os.getpid()}-{id(object())}"

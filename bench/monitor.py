@@ -24,6 +24,7 @@ _WRONG_LENGTH, _REMOTE_FRAME, _ERROR_FRAME = dbc.Status.WRONG_LENGTH, dbc.Status
 
 # what the monitor does with a message, by its stream (small ints, compared by identity)
 _IMU_SAMPLE, _IMU_OTHER, _INS_STATE, _INS_DIAG, _INS_ATTITUDE, _INS_OTHER = range(6)
+_TS_RING_MASK = 65535  # IMU sample receive times kept for the output lag: the SampleCounter's range
 _INS_KINDS = {"ins_state": _INS_STATE, "ins_diag": _INS_DIAG, "ins_attitude": _INS_ATTITUDE}
 
 
@@ -110,7 +111,7 @@ class Monitor:
     """Decodes the bus for the bench. ``truth_at(k)`` gives the true (roll, pitch, heading) of sample k."""
 
     def __init__(self, contract: dbc.Contract, rate_hz: float, truth_at: Callable[[int], tuple[float, float, float]],
-                 on_row: Callable[[TimelineRow], None] | None = None):
+                 on_row: Callable[[TimelineRow], None] | None = None, *, measure_output_lag: bool = False):
         self.contract = contract
         self.rate_hz = float(rate_hz)
         self.truth_at = truth_at
@@ -132,6 +133,11 @@ class Monitor:
         self.rows = 0
         self.last_row: TimelineRow | None = None
         self.states_seen: list[tuple[float, str]] = []
+        # output lag (measure_output_lag): receive time of a DUT's complete attitude record minus
+        # the receive time of the IMU sample it refers to, one entry per record, in the frames'
+        # own time base (the kernel's receive clock on SocketCAN)
+        self._sample_ts: list | None = [None] * (_TS_RING_MASK + 1) if measure_output_lag else None
+        self.output_lags_s: list[float] = []
 
     # --- sample counter unwrapping on the IMU time base
     def _note_imu_counter(self, sc: int) -> None:
@@ -151,10 +157,20 @@ class Monitor:
         self._last_sample_sc = sc
 
     def k_of(self, sc: int) -> int:
-        """The full sample index of a 16-bit SampleCounter, the closest one at or before the IMU's latest."""
+        """The full sample index of a 16-bit SampleCounter: the one closest to the IMU's latest.
+
+        Usually the record refers to a sample at or before the latest IMU sample the bench read,
+        but when the bench lost the newest IMU frames (a kernel receive-queue overflow) the DUT's
+        output can refer to a sample the bench never saw: the nearest index, ahead or behind
+        (within half the counter's range), not one 65536 samples back."""
         if self._k_imu is None:
             return sc
-        return self._k_imu - ((self._k_imu - sc) % 65536)
+        return self._k_imu + ((sc - self._k_imu + 32768) % 65536) - 32768
+
+    @property
+    def k_imu_latest(self) -> int | None:
+        """The full index of the newest IMU sample the bench has read (None before the first)."""
+        return self._k_imu
 
     def on_frame(self, frame: can.Message) -> None:
         r = self._check(frame)
@@ -188,6 +204,8 @@ class Monitor:
                 sc = s["SampleCounter"]
                 if sc != self._last_sample_sc:
                     self._note_imu_counter(sc)
+                    if self._sample_ts is not None:
+                        self._sample_ts[self._k_imu & _TS_RING_MASK] = (self._k_imu, frame.timestamp)
             return
         if kind is _IMU_OTHER:
             counts.imu_frames += 1
@@ -215,7 +233,15 @@ class Monitor:
             rec.update(s)
             rec.setdefault("_names", set()).add(name)
             if len(rec["_names"]) == len(self._att_msgs):
+                if self._sample_ts is not None:
+                    self._note_output_lag(sc, frame.timestamp)
                 self._emit_ready()
+
+    def _note_output_lag(self, sc: int, t_rx: float) -> None:
+        k = self.k_of(sc)
+        seen = self._sample_ts[k & _TS_RING_MASK]
+        if seen is not None and seen[0] == k:
+            self.output_lags_s.append(t_rx - seen[1])
 
     def _emit_ready(self) -> None:
         for sc in list(self._pending_att):

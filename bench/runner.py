@@ -27,7 +27,7 @@ import numpy as np
 
 import dbc
 from bench import wiring
-from bench.buses import BusSpec, open_bus, unique_virtual_channel
+from bench.buses import BusSpec, open_recording_bus, rx_dropped_frames, unique_virtual_channel
 from bench.errors import BenchError, BusError, InputError
 from bench.monitor import Monitor
 from bench.recorder import Manifest, Recorder, StopSignals, TruthWriter
@@ -201,7 +201,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     monitor.flush()
     dut_counts = wiring.shim_counters(shim) if shim is not None else None
     extra = {"wall_s": wall_s, "realtime_factor": (n_total / rate) / wall_s if wall_s > 0 else math.inf,
-             "imu_sent": imu_sent, "tx": wiring.tx_stats(tx), "faults_list": faults}
+             "imu_sent": imu_sent, "tx": wiring.tx_stats(tx), "faults_list": faults,
+             "imu_samples_expected": n_total, "rx_dropped_frames": None}  # lock-step: nothing to be late, no queue
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
 
 
@@ -273,7 +274,15 @@ def _stop_process(p: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.
     return p.returncode
 
 
+# After the emulator exits, the IMU stream counts as ended once the bench has read its last
+# sample, or once no IMU frame has been read for this long (wall seconds): the frames still in the
+# receive queue are read first, so a bench that fell behind never cuts its own run short.
+IMU_QUIET_S = 2.0
+
+
 def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> dict:
+    from bench import xproc_facts
+
     rate = float(scenario.imu.rate_hz)
     n_total = _end_samples(scenario, opts)
     t_end = n_total / rate
@@ -282,7 +291,7 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                          "run without -i/-c, or remove the [[faults]] tables for a run across processes")
     spec = opts.bus.resolved()
     spec = BusSpec(spec.interface, spec.channel, spec.bitrate, spec.data_bitrate, contract.is_fd, spec.extra)
-    bus = open_bus(spec)
+    bus = open_recording_bus(spec)
     manifest = Manifest(out / "manifest.json", _manifest_content(scenario, contract, opts, "across-processes"))
     imu_json = out / "emulator-config.json"
     imu_json.write_text(json.dumps(wiring.imu_config(scenario).to_dict(), indent=2) + "\n")
@@ -290,11 +299,14 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
     fd_flag = ["--fd"] if contract.is_fd else []
     truth = _TruthSeries(scenario, n_total)
     timeline = Timeline()
-    monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
+    monitor = Monitor(contract, rate, truth.at, on_row=timeline.add, measure_output_lag=True)
     recorder = Recorder(out / opts.log_name)
     progress = _Progress(opts.progress, n_total, scenario.name)
     interrupted = None
     dut_counts = None
+    ended_by = "interrupted"
+    em_status = None
+    cpu0 = xproc_facts.cpu_times()
     t_wall0 = time.perf_counter()
     try:
         with StopSignals() as stop:
@@ -314,54 +326,80 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
             t_wall_start = time.monotonic()
             last_seen = 0
             deadline_after_end = None
+            last_imu_rx = t_wall_start
+            counts = monitor.counts
             # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
             hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
             while not stop.stopped:
                 m = bus.recv(timeout=0.05)
+                now = time.monotonic()
                 if m is not None:
+                    n_imu = counts.imu_frames
                     recorder.on_frame(m)
                     monitor.on_frame(m)
-                    seen = monitor.counts.imu_samples_seen
+                    if counts.imu_frames != n_imu:
+                        last_imu_rx = now
+                    seen = counts.imu_samples_seen
                     if seen - last_seen >= 256:
                         progress.update(seen - last_seen)
                         last_seen = seen
                     if monitor.last_row is not None and monitor.last_row.k >= n_total:
                         # the DUT's output for the IMU's last sample is in: the run is over. What a
                         # DUT says after its input stops (a timeout FAULT) is not part of the run.
+                        ended_by = "last output"
                         break
-                now = time.monotonic()
                 if now > hard_deadline:
-                    raise BusError(f"run across processes did not finish within {hard_deadline - t_wall_start:.0f} s "
-                                   f"(IMU samples seen {monitor.counts.imu_samples_seen} of {n_total})")
+                    # the facts so far are kept: the run is judged incomplete, not lost
+                    ended_by = f"hard deadline ({hard_deadline - t_wall_start:.0f} s)"
+                    break
                 if em.poll() is not None:
-                    # the IMU is done; give the DUT one INS cycle (in bus time) to publish its last
-                    # output, checked on every frame: a DUT that keeps publishing its state must not
-                    # keep the run open
+                    # the IMU is done once the bench has read its last sample (or its stream has been
+                    # quiet for IMU_QUIET_S: the rest was lost); then give the DUT one INS cycle (in bus
+                    # time) to publish its last output, checked on every frame: a DUT that keeps
+                    # publishing its state must not keep the run open
                     if deadline_after_end is None:
-                        deadline_after_end = now + max(0.5, 0.3 / max(opts.speed, 1e-6))
+                        k_latest = monitor.k_imu_latest
+                        if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S:
+                            deadline_after_end = now + max(0.5, 0.3 / max(opts.speed, 1e-6))
                     elif now > deadline_after_end:
+                        ended_by = "emulator ended"
                         break
                 if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
                     raise BusError(f"dut-shim exited early with status {procs['dut'].returncode}: "
                                    f"{_last_line(out / 'dut-shim.out')}")
             if stop.stopped:
                 interrupted = stop.signal_name
-            if em.poll() is not None and em.returncode not in (0,) and not interrupted:
-                raise BusError(f"imu-emulator failed with status {em.returncode}: {_last_line(out / 'emulator.out')}")
+            em_status = em.poll()
     finally:
         progress.close()
         for name in ("emulator", "dut"):
             if name in procs:
                 _stop_process(procs[name])
         recorder.close()
+        rx_dropped = rx_dropped_frames(bus)
         bus.shutdown()
     wall_s = time.perf_counter() - t_wall0
     monitor.flush()
-    if (out / "dut-summary.json").is_file():
-        dut_counts = json.loads((out / "dut-summary.json").read_text()).get("counters")
-    em_summary = json.loads((out / "emulator-summary.json").read_text()) if (out / "emulator-summary.json").is_file() else {}
-    extra = {"wall_s": wall_s, "imu_sent": em_summary.get("frames_sent", monitor.counts.imu_frames), "tx": em_summary}
+    dut_summary = _read_json(out / "dut-summary.json")
+    if dut_summary:
+        dut_counts = dut_summary.get("counters")
+    em_summary = _read_json(out / "emulator-summary.json")
+    extra = {"wall_s": wall_s, "imu_sent": em_summary.get("frames_sent"), "tx": em_summary,
+             "imu_samples_expected": n_total, "ended_by": ended_by,
+             "emulator_exit_status": em_status, "emulator_error": None,
+             "rx_dropped_frames": rx_dropped, "speed": opts.speed,
+             **xproc_facts.lateness(em_summary, dut_summary, monitor.output_lags_s, opts.speed, rate),
+             **xproc_facts.cpu_used(cpu0, xproc_facts.cpu_times(), wall_s, n_total / rate)}
+    if em_status not in (0, None) and not interrupted:
+        extra["emulator_error"] = f"imu-emulator ended with status {em_status}: {_last_line(out / 'emulator.out')}"
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def _last_line(path: Path) -> str:
@@ -382,6 +420,21 @@ def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, w
         time.sleep(0.02)
 
 
+def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool) -> None:
+    """Stop-gap until the full verdict logic lands (issue 12): a run that lost data cannot pass.
+    (Samples the scenario's own [[faults]] drop are the stimulus, not a loss of the bench.)"""
+    f = result["frames"]
+    why = [f"{n} {what}" for n, what in (
+        (0 if faults_injected else f["bench_imu_samples_missing"], f"of {f['imu_samples_expected']} expected IMU samples never reached the bench"),
+        (f["bench_imu_frames_missing"] or 0, f"of {f['imu_sent']} IMU frames sent never reached the bench"),
+        (f["rx_dropped_frames"] or 0, "frames dropped by the kernel before the bench read them")) if n]
+    if extra.get("emulator_error"):
+        why.append(extra["emulator_error"])
+    if why and result["verdict"] in ("pass", "fail"):
+        result["verdict"] = "inconclusive"
+        result["reasons"] = [f"incomplete: {w}" for w in why] + result["reasons"]
+
+
 def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted):
     from bench import oracle
 
@@ -399,16 +452,25 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
     mc = monitor.counts
     crc_errors = sum(c.bad_crc for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
     counter_errors = sum(c.counter_errors for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
+    # The bench's own counters count against what the scenario asks (imu_samples_expected) and what
+    # the emulator says it sent, never against what happened to arrive; the DUT's are as reported.
+    n_expected = int(extra.get("imu_samples_expected") or _end_samples(scenario, opts))
+    imu_sent = extra.get("imu_sent")
+    bench_missing = max(0, n_expected - int(mc.imu_samples_seen))  # samples beyond the expected are extra, not negative loss
     frames = {
-        "imu_sent": int(extra.get("imu_sent", mc.imu_frames)),
+        "imu_sent": int(imu_sent) if imu_sent is not None else None,
+        "imu_samples_expected": n_expected,
         "imu_samples_valid": int(dut_counts["imu_samples_valid"]) if dut_counts else None,
-        "imu_samples_lost": int(dut_counts["imu_samples_lost"]) if dut_counts else int(mc.imu_samples_missing),
+        "imu_samples_lost": int(dut_counts["imu_samples_lost"]) if dut_counts else bench_missing,
         "crc_errors": int(dut_counts["crc_errors"]) if dut_counts else crc_errors,
         "counter_errors": int(dut_counts["counter_errors"]) if dut_counts else counter_errors,
         "ins_received": int(mc.ins_frames),
         "recorded": int(recorder.frames),
         "bench_imu_frames": int(mc.imu_frames),
-        "bench_imu_samples_missing": int(mc.imu_samples_missing),
+        "bench_imu_frames_missing": max(0, int(imu_sent) - int(mc.imu_frames)) if imu_sent is not None else None,
+        "bench_imu_samples_seen": int(mc.imu_samples_seen),
+        "bench_imu_samples_missing": bench_missing,
+        "rx_dropped_frames": extra.get("rx_dropped_frames"),
     }
     result = {
         "scenario": scenario.name,
@@ -444,6 +506,7 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
         v = oracle.judge(scenario, result["error"], timeline=cols, alignment_state=align_state)
         result["verdict"] = "pass" if v.passed else "fail"
         result["reasons"] = list(v.reasons)
+    _minimal_incomplete_guard(result, extra, faults_injected=bool(fault_list))
     write_json(out / "result.json", result)
     if opts.plot and len(t):
         from bench.oracle import paper_marks
