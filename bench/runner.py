@@ -281,7 +281,7 @@ IMU_QUIET_S = 2.0
 
 
 def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> dict:
-    from bench import xproc_facts
+    from bench import run_facts
 
     rate = float(scenario.imu.rate_hz)
     n_total = _end_samples(scenario, opts)
@@ -306,7 +306,7 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
     dut_counts = None
     ended_by = "interrupted"
     em_status = None
-    cpu0 = xproc_facts.cpu_times()
+    cpu0 = run_facts.cpu_times()
     t_wall0 = time.perf_counter()
     try:
         with StopSignals() as stop:
@@ -388,8 +388,8 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
              "imu_samples_expected": n_total, "ended_by": ended_by,
              "emulator_exit_status": em_status, "emulator_error": None,
              "rx_dropped_frames": rx_dropped, "speed": opts.speed,
-             **xproc_facts.lateness(em_summary, dut_summary, monitor.output_lags_s, opts.speed, rate),
-             **xproc_facts.cpu_used(cpu0, xproc_facts.cpu_times(), wall_s, n_total / rate)}
+             **run_facts.lateness(em_summary, dut_summary, monitor.output_lags_s, opts.speed, rate),
+             **run_facts.cpu_used(cpu0, run_facts.cpu_times(), wall_s, n_total / rate)}
     if em_status not in (0, None) and not interrupted:
         extra["emulator_error"] = f"imu-emulator ended with status {em_status}: {_last_line(out / 'emulator.out')}"
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
@@ -422,11 +422,12 @@ def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, w
 
 def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool) -> None:
     """Stop-gap until the full verdict logic lands (issue 12): a run that lost data cannot pass.
-    (Samples the scenario's own [[faults]] drop are the stimulus, not a loss of the bench.)"""
+    (Frames and samples the scenario's own [[faults]] drop or hold back are the stimulus, not a
+    loss of the bench.)"""
     f = result["frames"]
     why = [f"{n} {what}" for n, what in (
         (0 if faults_injected else f["bench_imu_samples_missing"], f"of {f['imu_samples_expected']} expected IMU samples never reached the bench"),
-        (f["bench_imu_frames_missing"] or 0, f"of {f['imu_sent']} IMU frames sent never reached the bench"),
+        (0 if faults_injected else f["bench_imu_frames_missing"] or 0, f"of {f['imu_sent']} IMU frames sent never reached the bench"),
         (f["rx_dropped_frames"] or 0, "frames dropped by the kernel before the bench read them")) if n]
     if extra.get("emulator_error"):
         why.append(extra["emulator_error"])
@@ -436,7 +437,7 @@ def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool) 
 
 
 def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted):
-    from bench import oracle
+    from bench import oracle, run_facts
 
     fault_list = extra.pop("faults_list", None)
     cols = timeline.columns()
@@ -452,26 +453,9 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
     mc = monitor.counts
     crc_errors = sum(c.bad_crc for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
     counter_errors = sum(c.counter_errors for n, c in mc.by_message.items() if contract.spec(n).stream.startswith("imu"))
-    # The bench's own counters count against what the scenario asks (imu_samples_expected) and what
-    # the emulator says it sent, never against what happened to arrive; the DUT's are as reported.
-    n_expected = int(extra.get("imu_samples_expected") or _end_samples(scenario, opts))
-    imu_sent = extra.get("imu_sent")
-    bench_missing = max(0, n_expected - int(mc.imu_samples_seen))  # samples beyond the expected are extra, not negative loss
-    frames = {
-        "imu_sent": int(imu_sent) if imu_sent is not None else None,
-        "imu_samples_expected": n_expected,
-        "imu_samples_valid": int(dut_counts["imu_samples_valid"]) if dut_counts else None,
-        "imu_samples_lost": int(dut_counts["imu_samples_lost"]) if dut_counts else bench_missing,
-        "crc_errors": int(dut_counts["crc_errors"]) if dut_counts else crc_errors,
-        "counter_errors": int(dut_counts["counter_errors"]) if dut_counts else counter_errors,
-        "ins_received": int(mc.ins_frames),
-        "recorded": int(recorder.frames),
-        "bench_imu_frames": int(mc.imu_frames),
-        "bench_imu_frames_missing": max(0, int(imu_sent) - int(mc.imu_frames)) if imu_sent is not None else None,
-        "bench_imu_samples_seen": int(mc.imu_samples_seen),
-        "bench_imu_samples_missing": bench_missing,
-        "rx_dropped_frames": extra.get("rx_dropped_frames"),
-    }
+    frames = run_facts.frame_counters(mc, int(extra.get("imu_samples_expected") or _end_samples(scenario, opts)),
+                            extra.get("imu_sent"), dut_counts, crc_errors, counter_errors, recorder.frames,
+                            extra.get("rx_dropped_frames"))
     result = {
         "scenario": scenario.name,
         "verdict": "unjudged",

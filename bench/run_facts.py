@@ -1,6 +1,7 @@
-"""Facts of a run across processes that say whether the host kept up: lateness and CPU use.
+"""Facts of a run that say whether the bench saw all of it and whether the host kept up.
 
-All figures go to result.json's ``run`` block (the verdict decides what they mean):
+:func:`frame_counters` is result.json's ``frames`` block (either mode). For runs across
+processes, these figures go to result.json's ``run`` block (the verdict decides what they mean):
 
 - ``tx_late_max_s``, ``tx_late_p99_s``: the emulator transmitter's lateness behind its paced
   deadlines (real seconds), from emulator-summary.json;
@@ -65,3 +66,26 @@ def cpu_used(before: tuple[float, float], after: tuple[float, float], wall_s: fl
     bench, children = after[0] - before[0], after[1] - before[1]
     return {"cpu_bench_s": bench, "cpu_children_s": children,
             "cpu_per_imu_s": (bench + children) / imu_s if imu_s > 0 else None}
+
+
+def frame_counters(mc, n_expected: int, imu_sent, dut_counts, crc_errors: int, counter_errors: int,
+                   recorded: int, rx_dropped) -> dict:
+    """result.json's ``frames``. The bench's own counters count against what the scenario asks
+    (``n_expected`` samples) and what the emulator says it sent (``imu_sent``, None if unknown),
+    never against what happened to arrive; the DUT's counters are reported as the DUT gives them."""
+    bench_missing = max(0, n_expected - int(mc.imu_samples_seen))  # samples beyond the expected are extra, not negative loss
+    return {
+        "imu_sent": int(imu_sent) if imu_sent is not None else None,
+        "imu_samples_expected": int(n_expected),
+        "imu_samples_valid": int(dut_counts["imu_samples_valid"]) if dut_counts else None,
+        "imu_samples_lost": int(dut_counts["imu_samples_lost"]) if dut_counts else bench_missing,
+        "crc_errors": int(dut_counts["crc_errors"]) if dut_counts else crc_errors,
+        "counter_errors": int(dut_counts["counter_errors"]) if dut_counts else counter_errors,
+        "ins_received": int(mc.ins_frames),
+        "recorded": int(recorded),
+        "bench_imu_frames": int(mc.imu_frames),
+        "bench_imu_frames_missing": max(0, int(imu_sent) - int(mc.imu_frames)) if imu_sent is not None else None,
+        "bench_imu_samples_seen": int(mc.imu_samples_seen),
+        "bench_imu_samples_missing": bench_missing,
+        "rx_dropped_frames": None if rx_dropped is None else int(rx_dropped),
+    }
