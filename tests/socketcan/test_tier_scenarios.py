@@ -6,11 +6,13 @@ independent ``candump -l``, and compared with the in-process run of the same sce
 The same recording is then replayed by ``canplayer`` into a fresh DUT shim. A third run has
 ``cangen`` traffic on another ID at a stated bus load. A missing channel is an input error.
 
-Pacing: measured inside user-mode Linux on a 2-core machine (``imu-bench perf --only socketcan``),
-the paper's scenario ran with zero lost frames and a passing verdict up to 8x (classic) and 16x
-(FD); the emulator's transmitter held its pace (lateness p99 below one period) up to 3x classic
-and beyond 16x FD. The tier runs at 3x and 6x: inside both limits, with a margin for a loaded
-CI machine (native vcan is faster still).
+Pacing: the runs go at a speed measured on this host at the start of the module
+(``socketcan_helpers.probe_host``: short paced runs at rising speeds, half the highest one the
+host kept, never below 1x), because a fixed speed that a fast idle host keeps is more than a
+slow or loaded one can. Every run's own facts (kernel drops, samples missing, transmitter and
+DUT lateness: ``kept_up``) then decide what the test may expect: a run that kept up must pass
+and agree with the in-process run; one that did not may not fail the DUT (its verdict must be
+inconclusive, or pass on complete data), and the comparison is skipped with the host's figures.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import can
@@ -26,13 +29,12 @@ import pytest
 
 import dbc
 from bench.pytest_plugin import decode_ins_records, wrap_pi
-from socketcan_helpers import read_json, spawn_receiver
+from socketcan_helpers import host_figures, kept_up, probe_host, read_json, spawn_receiver
 
 pytestmark = pytest.mark.socketcan
 
 SCENARIOS = {"classic": "paper-fig6-8", "fd": "paper-fd"}
-SPEED = {"classic": 3.0, "fd": 6.0}
-DURATION_S = 30.0  # IMU time per run: 25 x the loop's settling time (settle_s = 1.2 s); the oracle judges all of it
+DURATION_S = 20.0  # IMU time per run: 16 x the loop's settling time (settle_s = 1.2 s); the oracle judges all of it
 LSB_RAD = 1e-8  # INS attitude resolution on the wire (DBC scale of Roll/Pitch/Heading)
 BACKGROUND_ID = 0x050  # not in the contract, and of higher priority than all of its messages
 BACKGROUND_GAP_MS = 1.0
@@ -45,23 +47,62 @@ def _bench(*args: str) -> list[str]:
     return [sys.executable, "-m", "bench.cli", *args]
 
 
-def _run_args(layout: str, out: Path, *, channel: str | None = None) -> list[str]:
-    args = ["run", SCENARIOS[layout], "--duration", repr(DURATION_S), "--out", str(out / "run"),
+def _run_args(layout: str, out: Path, *, channel: str | None = None, speed: float = 1.0,
+              duration_s: float = DURATION_S) -> list[str]:
+    args = ["run", SCENARIOS[layout], "--duration", repr(duration_s), "--out", str(out / "run"),
             "--json", str(out / "result.json"), "--quiet", "--no-plot"]
     if channel is not None:
-        args += ["-i", "socketcan", "-c", channel, "--speed", repr(SPEED[layout])]
+        args += ["-i", "socketcan", "-c", channel, "--speed", repr(speed)]
     return _bench(*args)
 
 
-def _run_timeout_s(layout: str) -> float:
-    # the paced run takes DURATION_S / speed; 120 s more cover imports and start-up inside a guest
-    return DURATION_S / SPEED[layout] + 120.0
+def _run_timeout_s(speed: float) -> float:
+    # the paced run takes DURATION_S / speed (x 1.5: the runner's own hard deadline); 120 s more
+    # cover imports and start-up inside a guest
+    return 1.5 * DURATION_S / speed + 120.0
+
+
+JUDGED = (0, 1, 3)  # pass, fail, inconclusive: exit statuses of a judged run
+
+
+@pytest.fixture(scope="module")
+def probes(socketcan_session, tmp_path_factory):
+    """The host probe per layout (measured once per module, on first use)."""
+    cache = {}
+
+    def get(layout: str):
+        if layout not in cache:
+            cache[layout] = probe_host(socketcan_session, SCENARIOS[layout], layout,
+                                       tmp_path_factory.mktemp(f"probe-{layout}"))
+            print(cache[layout].line())
+        return cache[layout]
+
+    return get
+
+
+def _check_judged_as_the_facts_allow(layout, probe, res, ref) -> None:
+    """A run that kept up (its own facts) must pass; one that did not may not blame the DUT."""
+    ok, why = kept_up(res, probe.speed)
+    figures = f"{probe.line()}; run: {host_figures(res)}"
+    if ok:
+        assert res["verdict"] == "pass" and ref["verdict"] == "pass", f"{res['reasons']}; {figures}"
+        return
+    # the host did not keep up: incomplete data can never pass, and a lagging host is not the DUT's fault
+    complete = all(res["frames"].get(k) == 0 for k in ("rx_dropped_frames", "bench_imu_samples_missing",
+                                                         "bench_imu_frames_missing"))
+    allowed = ("inconclusive", "pass") if complete else ("inconclusive",)
+    assert res["verdict"] in allowed, f"{layout}: the host did not keep up ({why}) and the verdict is " \
+                                      f"{res['verdict']!r}: {res['reasons']}; {figures}"
+    if res["verdict"] == "inconclusive":
+        pytest.skip(f"{layout}: the host did not keep up at {probe.speed:g}x ({why}): inconclusive, as it must be; "
+                    f"{figures}")
 
 
 @pytest.fixture(scope="module", params=["classic", "fd"])
-def paired(request, socketcan_session, tmp_path_factory):
-    """(layout, in-process result, SocketCAN result, candump log path, SocketCAN out dir)."""
+def paired(request, socketcan_session, tmp_path_factory, probes):
+    """(layout, in-process result, SocketCAN result, candump log path, SocketCAN out dir, probe)."""
     layout = request.param
+    probe = probes(layout)
     root = tmp_path_factory.mktemp(f"tier-{layout}")
     ref_dir, sc_dir, dump_dir = root / "inprocess", root / "socketcan", root / "candump"
     for d in (ref_dir, sc_dir, dump_dir):
@@ -71,20 +112,22 @@ def paired(request, socketcan_session, tmp_path_factory):
     ch = socketcan_session.channels[0]
     dump = spawn_receiver(socketcan_session, ["candump", "-l", ch], ch, cwd=dump_dir)
     try:
-        run = socketcan_session.run(_run_args(layout, sc_dir, channel=ch), timeout_s=_run_timeout_s(layout))
+        run = socketcan_session.run(_run_args(layout, sc_dir, channel=ch, speed=probe.speed),
+                                    timeout_s=_run_timeout_s(probe.speed))
     finally:
         dump.interrupt()  # candump closes its log on SIGINT
         dump.wait(30)
-    assert run.returncode in (0, 1), run.stdout + run.stderr  # judged (the verdict is a test of its own)
+    assert run.returncode in JUDGED, run.stdout + run.stderr  # judged (the verdict is a test of its own)
     assert (sc_dir / "result.json").is_file(), f"status {run.returncode}: " + run.stdout + run.stderr
     logs = list(dump_dir.glob("candump-*.log"))
     assert len(logs) == 1
-    return layout, read_json(ref_dir / "result.json"), read_json(sc_dir / "result.json"), logs[0], sc_dir
+    return layout, read_json(ref_dir / "result.json"), read_json(sc_dir / "result.json"), logs[0], sc_dir, probe
 
 
 def test_verdict_passes_with_zero_loss_and_agrees_with_the_in_process_run(paired):
-    layout, ref, res, _, _ = paired
-    assert res["verdict"] == "pass" and ref["verdict"] == "pass"
+    layout, ref, res, _, _, probe = paired
+    _check_judged_as_the_facts_allow(layout, probe, res, ref)
+    assert res["frames"]["rx_dropped_frames"] == 0 and res["frames"]["bench_imu_samples_missing"] == 0
     f = res["frames"]
     assert (f["imu_samples_lost"], f["crc_errors"], f["counter_errors"]) == (0, 0, 0)
     assert f["imu_samples_valid"] == ref["frames"]["imu_samples_valid"]  # every sample of the run arrived
@@ -104,7 +147,7 @@ def _frames(log: Path) -> list[tuple[int, bool, bytes, bool]]:
 
 
 def test_candump_log_matches_the_bench_recording_frame_for_frame(paired):
-    layout, _, res, candump_log, sc_dir = paired
+    layout, _, res, candump_log, sc_dir, _ = paired
     bench = _frames(Path(res["artifacts"]["log"]))
     peer = _frames(candump_log)
     assert len(bench) == res["frames"]["recorded"]
@@ -130,19 +173,19 @@ OUTPUT_EVERY_SAMPLES = 10  # INS messages have a 100 ms cycle time: one output p
 
 
 def test_canplayer_replay_into_a_dut_shim_aligns_as_in_the_run(paired, socketcan_session, tmp_path):
-    layout, _, res, candump_log, sc_dir = paired
+    layout, _, res, candump_log, sc_dir, probe = paired
     src, dst = socketcan_session.channels[0], socketcan_session.channels[1]
     imu_log = _imu_only(candump_log, layout, tmp_path / "imu.log")
     # a fresh DUT shim on the other channel, with the run's own configuration, recorded by candump
     shim = [str(Path(sys.executable).with_name("dut-shim")), "--config", str(sc_dir / "run" / "dut-config.json"),
-            "-i", "socketcan", "-c", dst, "--layout", layout, "--speed", repr(SPEED[layout])]
+            "-i", "socketcan", "-c", dst, "--layout", layout, "--speed", repr(probe.speed)]
     shim += ["--fd"] if layout == "fd" else []
     dump = spawn_receiver(socketcan_session, ["candump", "-l", dst], dst, cwd=tmp_path)
     dut = spawn_receiver(socketcan_session, shim, dst)
     try:
         # canplayer keeps the log's timing (the original run's pace) and maps vcan0's frames to vcan1
         play = socketcan_session.run(["canplayer", "-I", str(imu_log), f"{dst}={src}"],
-                                     timeout_s=_run_timeout_s(layout))
+                                     timeout_s=_run_timeout_s(probe.speed))
         assert play.returncode == 0, play.stderr
     finally:
         dut.stop(30, signal.SIGINT)
@@ -167,8 +210,9 @@ def test_canplayer_replay_into_a_dut_shim_aligns_as_in_the_run(paired, socketcan
                                       f"{getattr(a, axis)!r}"
 
 
-def test_cangen_background_traffic_does_not_disturb_the_alignment(socketcan_session, tmp_path):
+def test_cangen_background_traffic_does_not_disturb_the_alignment(socketcan_session, tmp_path, probes):
     layout = "classic"  # one layout is enough: the load is on the bus, not in the layout
+    probe = probes(layout)
     (tmp_path / "ref").mkdir()
     r = subprocess.run(_run_args(layout, tmp_path / "ref"), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -179,10 +223,11 @@ def test_cangen_background_traffic_does_not_disturb_the_alignment(socketcan_sess
     gen = socketcan_session.spawn(["cangen", ch, "-g", repr(BACKGROUND_GAP_MS), "-I", f"{BACKGROUND_ID:03X}",
                                    "-L", "8", "-D", "r"])
     try:
-        run = socketcan_session.run(_run_args(layout, tmp_path, channel=ch), timeout_s=_run_timeout_s(layout))
+        run = socketcan_session.run(_run_args(layout, tmp_path, channel=ch, speed=probe.speed),
+                                    timeout_s=_run_timeout_s(probe.speed))
     finally:
         gen.stop(10, signal.SIGINT)
-    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.returncode in JUDGED, run.stdout + run.stderr
     res = read_json(tmp_path / "result.json")
     stamps = [m.timestamp for m in can.LogReader(res["artifacts"]["log"]) if m.arbitration_id == BACKGROUND_ID]
     load = len(stamps) * WORST_CASE_FRAME_BITS / (stamps[-1] - stamps[0]) / BUS_BITRATE
@@ -190,6 +235,7 @@ def test_cangen_background_traffic_does_not_disturb_the_alignment(socketcan_sess
     # cangen -g 1 sends at most 1000 frames/s = 27 % of the bus; below 15 % the test would not
     # be loading the bus as stated
     assert load >= 0.15
+    _check_judged_as_the_facts_allow(layout, probe, res, ref)
     f = res["frames"]
     assert res["verdict"] == "pass" and (f["imu_samples_lost"], f["crc_errors"], f["counter_errors"]) == (0, 0, 0)
     for axis in ANGLES:
@@ -203,3 +249,106 @@ def test_a_missing_channel_is_one_line_and_exit_status_2(socketcan_session, tmp_
                                      str(tmp_path / "run")), timeout_s=120)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "vcan9" in r.stderr and "Traceback" not in r.stderr
+
+
+DROP_READER = r"""
+import json, os, sys, time
+import can
+from bench.rx_socketcan import DropCountingReader
+ch, go, rcvbuf = sys.argv[1], sys.argv[2], int(sys.argv[3])
+r = DropCountingReader(ch, rcvbuf_bytes=rcvbuf)  # read in this thread: nothing drains the queue meanwhile
+print(json.dumps({"rcvbuf_bytes": r.rcvbuf_bytes}), flush=True)
+while not os.path.exists(go):  # a recorder that falls behind: it reads only after the burst
+    time.sleep(0.02)
+n = 0
+while r.recv(timeout=1.0) is not None:
+    n += 1
+print(json.dumps({"received": n, "dropped": r.rx_dropped_frames}), flush=True)
+r.shutdown()
+"""
+
+BURST = r"""
+import json, sys
+import can
+ch, n = sys.argv[1], int(sys.argv[2])
+bus = can.Bus(interface="socketcan", channel=ch)
+sent = 0
+for i in range(n):
+    try:
+        bus.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=i.to_bytes(4, "little") * 2), timeout=1.0)
+        sent += 1
+    except can.CanError:
+        pass
+bus.shutdown()
+print(sent)
+"""
+BURST_FRAMES = 2000
+TINY_RCVBUF_BYTES = 4096  # the kernel's floor is about this: a handful of frames, far below the burst
+
+
+def test_a_recorder_that_falls_behind_counts_the_kernel_drops(socketcan_session, run_py, tmp_path):
+    # Regression (issue 12, item 5): the bench's recorder lost 4,718 of 18,300 IMU frames in the
+    # kernel's receive queue and nothing counted them. A reader with a tiny receive buffer that reads
+    # only after a burst must count every frame it lost: received + dropped = sent, dropped > 0.
+    ch = socketcan_session.channels[1]
+    go = tmp_path / "go"
+    reader = spawn_receiver(socketcan_session, [sys.executable, "-c", DROP_READER, ch, str(go),
+                                                str(TINY_RCVBUF_BYTES)], ch)
+    sent = int(run_py(BURST, ch, str(BURST_FRAMES)).stdout.strip())
+    go.write_text("")
+    assert reader.wait(120) == 0, reader.stderr
+    lines = [json.loads(x) for x in reader.stdout.splitlines() if x.strip()]
+    got = lines[-1]
+    assert sent == BURST_FRAMES
+    assert got["dropped"] > 0, f"{got} with a {lines[0]['rcvbuf_bytes']} byte receive buffer"
+    assert got["received"] + got["dropped"] == sent, got
+
+
+def _pid_of(session, argv0_name: str, marker: str) -> int:
+    """The pid (where the channels are) of the one process run as argv0_name (directly or by its
+    script's interpreter) with marker among its arguments."""
+    code = ("import os, sys\n"
+            "name, marker = sys.argv[1], sys.argv[2]\n"
+            "for p in os.listdir('/proc'):\n"
+            "    if p.isdigit():\n"
+            "        try: a = open(f'/proc/{p}/cmdline', 'rb').read().split(b'\\0')\n"
+            "        except OSError: continue\n"
+            "        if any(x.decode(errors='replace').endswith(name) for x in a[:2]) and any(marker.encode() in x for x in a):\n"
+            "            print(p)\n")
+    r = session.run([sys.executable, "-c", code, argv0_name, marker], timeout_s=60)
+    pids = [int(x) for x in r.stdout.split()]
+    assert len(pids) == 1, f"{argv0_name} with {marker}: {pids}"
+    return pids[0]
+
+
+KILL_AFTER_SAMPLES = 300  # the emulator is killed once the bench has recorded this many samples' frames
+
+
+def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_session, tmp_path):
+    # Regression (issue 12, item 6): a --duration 20 run ended at t_end 8.3 s with 8,661 of 12,200 IMU
+    # frames and said PASS. Here the emulator is killed mid-run: result.json must still be written,
+    # say how far the run got (t_end, samples seen of expected) and not pass.
+    ch = socketcan_session.channels[0]
+    out = tmp_path / "run"
+    h = socketcan_session.spawn(_run_args("classic", tmp_path, channel=ch, speed=1.0))
+    log = out / "frames.log"
+    deadline = time.monotonic() + 120
+    # the recording's lines: 7 frames per sample (6 IMU + the 10 Hz status and INS outputs, about)
+    while not (log.exists() and log.stat().st_size > KILL_AFTER_SAMPLES * 6 * 40):
+        assert h.poll() is None, h.stderr
+        assert time.monotonic() < deadline, "the run did not start recording in 120 s"
+        time.sleep(0.1)
+    pid = _pid_of(socketcan_session, "imu-emulator", str(out / "emulator-config.json"))
+    socketcan_session.run(["kill", "-KILL", str(pid)], timeout_s=30)
+    rc = h.wait(_run_timeout_s(1.0))
+    res = read_json(tmp_path / "result.json")
+    f = res["frames"]
+    n_expected = int(DURATION_S * 100)  # 100 Hz IMU
+    assert rc in JUDGED, h.stderr
+    assert f["imu_samples_expected"] == n_expected
+    assert KILL_AFTER_SAMPLES <= f["bench_imu_samples_seen"] < n_expected, f
+    assert f["bench_imu_samples_missing"] == n_expected - f["bench_imu_samples_seen"]
+    assert res["t_end_s"] < DURATION_S
+    assert res["run"]["emulator_exit_status"] == -9 and res["run"]["emulator_error"]
+    assert res["verdict"] != "pass", res["reasons"]
+    assert res["verdict"] == "inconclusive" and any(r.startswith("incomplete") for r in res["reasons"]), res["reasons"]
