@@ -369,12 +369,13 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                                    f"{_last_line(out / 'dut-shim.out')}")
             if stop.stopped:
                 interrupted = stop.signal_name
-            em_status = em.poll()
     finally:
         progress.close()
         for name in ("emulator", "dut"):
             if name in procs:
                 _stop_process(procs[name])
+        # the emulator's own exit status (0 also when it was stopped by our SIGINT after its last sample)
+        em_status = procs["emulator"].returncode if "emulator" in procs else None
         recorder.close()
         rx_dropped = rx_dropped_frames(bus)
         bus.shutdown()

@@ -40,7 +40,7 @@ def read_json(path: Path):
 # is depends on the host and on its load at the time, so the tier measures it at the start:
 # short runs of the scenario at rising speeds, stopping at the first the host could not keep.
 
-PROBE_DURATION_S = 6.0  # IMU seconds per probe run: 5 x the paper loop's settling time (1.2 s)
+PROBE_DURATION_S = 4.0  # IMU seconds per probe run: 3 x the paper loop's settling time (1.2 s), 40 INS outputs
 PROBE_SPEEDS = {"classic": (1.0, 2.0, 4.0, 8.0), "fd": (1.0, 2.0, 4.0, 8.0, 16.0)}
 # A short probe on a shared host sees less of its load swings than the 30 s run after it: the
 # tier runs at half the highest speed kept (never below 1x, the real bench's own pace).
@@ -96,20 +96,24 @@ class HostProbe:
         return self.best_kept is not None
 
     def line(self) -> str:
-        steps = "; ".join(f"{s:g}x {'kept' if k else 'NOT kept'} ({why}, {w:.1f} s)" for s, k, why, w in self.steps)
+        steps = "; ".join(f"{s:g}x {'kept' if k else 'NOT kept'} ({why}, {w:.1f} s)" for s, k, why, w in self.steps) \
+            or "no step run"
         return (f"host probe {self.layout}: runs at {self.speed:g}x (highest kept "
                 f"{'none' if self.best_kept is None else f'{self.best_kept:g}x'}, margin {PROBE_MARGIN:g}); "
                 f"{steps}; probe {self.wall_s:.1f} s")
 
 
-def probe_host(session, scenario: str, layout: str, work_dir: Path) -> HostProbe:
-    """Short paced runs at rising speeds (PROBE_SPEEDS), stopping at the first not kept up."""
+def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: float | None = None) -> HostProbe:
+    """Short paced runs at rising speeds (PROBE_SPEEDS), stopping at the first not kept up.
+
+    ``kept_at``: a speed already known to be kept (the classic layout's, for FD: the same
+    processes with one frame per sample instead of six), so the ladder starts above it."""
     from bench import socketcan_perf as perf
 
     t0 = time.monotonic()
-    best = None
+    best = kept_at
     steps = []
-    for speed in PROBE_SPEEDS[layout]:
+    for speed in (s for s in PROBE_SPEEDS[layout] if kept_at is None or s > kept_at):
         t1 = time.monotonic()
         try:
             r, res, _ = perf.run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
