@@ -371,11 +371,12 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                 interrupted = stop.signal_name
     finally:
         progress.close()
+        # the emulator's own exit status if it ended by itself; one the bench stops (after its last
+        # sample, or on an interrupt) may die of that SIGINT while exiting: not an emulator failure
+        em_status = procs["emulator"].poll() if "emulator" in procs else None
         for name in ("emulator", "dut"):
             if name in procs:
                 _stop_process(procs[name])
-        # the emulator's own exit status (0 also when it was stopped by our SIGINT after its last sample)
-        em_status = procs["emulator"].returncode if "emulator" in procs else None
         recorder.close()
         rx_dropped = rx_dropped_frames(bus)
         bus.shutdown()
