@@ -387,7 +387,9 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
         dut_counts = dut_summary.get("counters")
     em_summary = _read_json(out / "emulator-summary.json")
     extra = {"wall_s": wall_s, "imu_sent": em_summary.get("frames_sent"), "tx": em_summary,
-             "imu_samples_expected": n_total, "ended_by": ended_by,
+             "imu_samples_expected": n_total, "ended_by": ended_by, "t_expected_s": t_end,
+             # the IMU time the bench's recording reached (its newest sample), whatever the DUT's outputs say
+             "imu_t_end_s": monitor.k_imu_latest / rate if monitor.k_imu_latest is not None else 0.0,
              "emulator_exit_status": em_status, "emulator_error": None,
              "rx_dropped_frames": rx_dropped, "speed": opts.speed,
              **run_facts.lateness(em_summary, dut_summary, monitor.output_lags_s, opts.speed, rate),

@@ -176,6 +176,9 @@ OUTPUT_EVERY_SAMPLES = 10  # INS messages have a 100 ms cycle time: one output p
 
 def test_canplayer_replay_into_a_dut_shim_aligns_as_in_the_run(paired, socketcan_session, tmp_path):
     layout, _, res, candump_log, sc_dir, probe = paired
+    ok, why = kept_up(res, probe.speed)
+    if not ok:  # the run's DUT outputs depend on how late its ticks ran: nothing to reproduce
+        pytest.skip(f"{layout}: the run did not keep up at {probe.speed:g}x ({why}); {probe.line()}")
     src, dst = socketcan_session.channels[0], socketcan_session.channels[1]
     imu_log = _imu_only(candump_log, layout, tmp_path / "imu.log")
     # a fresh DUT shim on the other channel, with the run's own configuration, recorded by candump
@@ -352,7 +355,7 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     assert f["imu_samples_expected"] == n_expected
     assert KILL_AFTER_SAMPLES <= f["bench_imu_samples_seen"] < n_expected, f
     assert f["bench_imu_samples_missing"] == n_expected - f["bench_imu_samples_seen"]
-    assert res["t_end_s"] < DURATION_S
+    assert res["t_end_s"] < DURATION_S and res["run"]["imu_t_end_s"] < res["run"]["t_expected_s"] == DURATION_S
     assert res["run"]["emulator_exit_status"] == -9 and res["run"]["emulator_error"]
     assert res["verdict"] != "pass", res["reasons"]
     assert res["verdict"] == "inconclusive" and any(r.startswith("incomplete") for r in res["reasons"]), res["reasons"]
