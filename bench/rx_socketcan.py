@@ -11,10 +11,9 @@ this small reader instead:
   counter at the end, which also covers drops after the last frame read;
 - ``SO_RCVBUF`` (``SO_RCVBUFFORCE`` as root, past ``net.core.rmem_max``) enlarged, so a reader
   that falls behind for a while loses nothing;
-- optionally (``threaded=True``) a reader thread that only moves frames from the kernel queue
-  into an unbounded in-process queue. It is off by default: under CPython's GIL a thread that
-  wakes for each frame waits up to the switch interval (5 ms) for a busy main thread, so it
-  drains *slower* than the main thread reading the socket itself; the large receive buffer is
+- read in the caller's thread. A reader thread would not drain faster under CPython's GIL: a
+  thread that wakes for each frame waits up to the switch interval (5 ms) for a busy main
+  thread, slower than the main thread reading the socket itself; the large receive buffer is
   what absorbs a recorder that falls behind.
 
 Frames come out as ``can.Message`` with the kernel's receive timestamp (``SO_TIMESTAMPNS``),
@@ -23,11 +22,9 @@ exactly as python-can's SocketCAN interface builds them.
 
 from __future__ import annotations
 
-import queue
 import select
 import socket
 import struct
-import threading
 
 import can
 
@@ -50,7 +47,6 @@ _ANCILLARY_BYTES = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_U32.si
 # 8 MiB: at the kernel's ~1 KiB accounting per CAN frame, several thousand frames, i.e. seconds
 # of the bench's busiest bus (a few thousand frames/s at the fastest pacing the tier uses)
 DEFAULT_RCVBUF_BYTES = 8 << 20
-_STOP_POLL_S = 0.1
 
 
 def _message(cf: bytes, ancillary, msg_flags: int, channel: str) -> tuple[can.Message, int | None]:
@@ -78,12 +74,10 @@ class DropCountingReader:
 
     ``recv(timeout)`` as python-can's; ``rx_dropped_frames``: frames the kernel dropped on this
     socket so far (0 when none; ``None`` if the kernel does not report it); ``rcvbuf_bytes``:
-    the receive buffer the kernel granted. ``threaded=False`` (the default, see the module
-    docstring) reads in the caller's thread.
+    the receive buffer the kernel granted.
     """
 
-    def __init__(self, channel: str, *, fd: bool = False, rcvbuf_bytes: int | None = DEFAULT_RCVBUF_BYTES,
-                 threaded: bool = False):
+    def __init__(self, channel: str, *, fd: bool = False, rcvbuf_bytes: int | None = DEFAULT_RCVBUF_BYTES):
         self.channel = channel
         self.channel_info = f"SocketCAN (drop-counting reader): {channel}"
         self._sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, CAN_RAW)
@@ -108,50 +102,25 @@ class DropCountingReader:
             raise
         self._drops_seen = 0
         self._closed = False
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._thread = None
-        self._thread_error: BaseException | None = None
-        if threaded:
-            self._stop = threading.Event()
-            self._thread = threading.Thread(target=self._pump, name=f"rx-{channel}", daemon=True)
-            self._thread.start()
 
     # -- reading ---------------------------------------------------------------------------
 
     def _read_one(self) -> can.Message:
-        cf, anc, flags, _addr = self._sock.recvmsg(CANFD_MTU, _ANCILLARY_BYTES)
+        try:
+            cf, anc, flags, _addr = self._sock.recvmsg(CANFD_MTU, _ANCILLARY_BYTES)
+        except OSError as err:
+            raise can.CanOperationError(f"receiving on {self.channel}: {err.strerror or err}") from err
         msg, drops = _message(cf, anc, flags, self.channel)
         if drops is not None:
             self._drops_seen = drops
         return msg
 
-    def _pump(self) -> None:
-        sock, put, stop = self._sock, self._q.put, self._stop
-        try:
-            while not stop.is_set():
-                ready, _, _ = select.select([sock], [], [], _STOP_POLL_S)
-                if ready:
-                    put(self._read_one())
-        except (OSError, ValueError) as err:  # the socket was closed under us, or the interface went away
-            if not stop.is_set():
-                self._thread_error = err
-
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        if self._thread is None:
-            ready, _, _ = select.select([self._sock], [], [], timeout)
-            return self._read_one() if ready else None
         try:
-            return self._q.get(timeout=timeout) if timeout else self._q.get_nowait()
-        except queue.Empty:
-            if self._thread_error is not None:
-                err, self._thread_error = self._thread_error, None
-                raise can.CanOperationError(f"receiving on {self.channel}: {err}") from err
-            return None
-
-    @property
-    def pending(self) -> int:
-        """Frames taken from the kernel but not yet returned by recv."""
-        return self._q.qsize()
+            ready, _, _ = select.select([self._sock], [], [], timeout)
+        except (OSError, ValueError) as err:  # the interface went away, or the socket was closed
+            raise can.CanOperationError(f"receiving on {self.channel}: {err}") from err
+        return self._read_one() if ready else None
 
     @property
     def rx_dropped_frames(self) -> int | None:
@@ -172,9 +141,6 @@ class DropCountingReader:
         if self._closed:
             return
         self.rx_dropped_frames  # the final count, while the socket is open
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join(timeout=2 * _STOP_POLL_S + 1.0)
         self._closed = True
         self._sock.close()
 

@@ -263,7 +263,7 @@ import json, os, sys, time
 import can
 from bench.rx_socketcan import DropCountingReader
 ch, go, rcvbuf = sys.argv[1], sys.argv[2], int(sys.argv[3])
-r = DropCountingReader(ch, rcvbuf_bytes=rcvbuf)  # read in this thread: nothing drains the queue meanwhile
+r = DropCountingReader(ch, rcvbuf_bytes=rcvbuf)  # nothing drains the queue until it reads
 print(json.dumps({"rcvbuf_bytes": r.rcvbuf_bytes}), flush=True)
 while not os.path.exists(go):  # a recorder that falls behind: it reads only after the burst
     time.sleep(0.02)
