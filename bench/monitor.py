@@ -138,6 +138,7 @@ class Monitor:
         # own time base (the kernel's receive clock on SocketCAN)
         self._sample_ts: list | None = [None] * (_TS_RING_MASK + 1) if measure_output_lag else None
         self.output_lags_s: list[float] = []
+        self._frozen = False
 
     # --- sample counter unwrapping on the IMU time base
     def _note_imu_counter(self, sc: int) -> None:
@@ -166,6 +167,10 @@ class Monitor:
         if self._k_imu is None:
             return sc
         return self._k_imu + ((sc - self._k_imu + 32768) % 65536) - 32768
+
+    def freeze_outputs(self) -> None:
+        """From now on INS frames are counted but no longer decoded (the run's judged part is over)."""
+        self._frozen = True
 
     @property
     def k_imu_latest(self) -> int | None:
@@ -211,7 +216,7 @@ class Monitor:
             counts.imu_frames += 1
             return
         counts.ins_frames += 1
-        if st is not _OK and st is not _INITIAL and st is not _OK_SOME_LOST:  # not usable
+        if self._frozen or (st is not _OK and st is not _INITIAL and st is not _OK_SOME_LOST):  # not usable
             return
         s = r.signals
         if kind is _INS_STATE:

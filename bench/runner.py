@@ -189,6 +189,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
                     pass
                 done += len(chunk.k)
                 progress.update(len(chunk.k))
+            if ended_by == "last output" and not stop.stopped:
+                _drain_after_last_output(em, bus, recorder, monitor)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
@@ -367,6 +369,8 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                 if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
                     raise BusError(f"dut-shim exited early with status {procs['dut'].returncode}: "
                                    f"{_last_line(out / 'dut-shim.out')}")
+            if ended_by == "last output" and not stop.stopped:
+                _drain_after_last_output(em, bus, recorder, monitor)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
@@ -397,6 +401,29 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
     if em_status not in (0, None) and not interrupted:
         extra["emulator_error"] = f"imu-emulator ended with status {em_status}: {_last_line(out / 'emulator.out')}"
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+EMULATOR_EXIT_GRACE_S = 5.0  # wall seconds for an emulator past its last sample to exit by itself
+DRAIN_S = 2.0  # wall seconds at most to read what is already queued after the last output
+
+
+def _drain_after_last_output(em, bus, recorder, monitor) -> None:
+    """The DUT's output for the last sample can overtake the emulator's last frames (a status frame
+    sent just after the sample's): let the emulator finish (it then writes its summary, instead of
+    dying of the bench's SIGINT), and read what is queued. The DUT's outputs from here on are
+    recorded and counted but not judged (a DUT whose input stopped may time out)."""
+    try:
+        em.wait(timeout=EMULATOR_EXIT_GRACE_S)
+    except subprocess.TimeoutExpired:
+        pass
+    monitor.freeze_outputs()
+    t_stop = time.monotonic() + DRAIN_S
+    while time.monotonic() < t_stop:
+        m = bus.recv(timeout=0)
+        if m is None:
+            break
+        recorder.on_frame(m)
+        monitor.on_frame(m)
 
 
 def _read_json(path: Path) -> dict:

@@ -150,3 +150,19 @@ def test_the_monitor_measures_the_output_lag_from_the_frames_receive_times():
 def test_cpu_use_per_imu_second():
     x = run_facts.cpu_used((1.0, 2.0), (3.0, 7.0), wall_s=10.0, imu_s=5.0)
     assert (x["cpu_bench_s"], x["cpu_children_s"], x["cpu_per_imu_s"]) == (2.0, 5.0, 7.0 / 5.0)
+
+
+def test_frozen_outputs_are_counted_not_judged():
+    # after the DUT's output for the last sample, the bench drains the emulator's last frames; a
+    # DUT output that follows (e.g. a timeout FAULT once its input stopped) is not part of the run
+    c, mon, rows = _monitor()
+    enc = c.encoder()
+    for k in range(1, 11):
+        _feed(mon, _imu(enc, k, k / RATE_HZ))
+    _feed(mon, _attitude(enc, 10, 0.1))
+    mon.flush()
+    mon.freeze_outputs()
+    n_ins = mon.counts.ins_frames
+    _feed(mon, _attitude(enc, 10, 0.2))
+    mon.flush()
+    assert len(rows) == 1 and mon.counts.ins_frames == n_ins + len(c.stream_messages("ins_attitude"))
