@@ -35,6 +35,14 @@ def _num(v) -> float | None:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
 
 
+LATENESS_KEYS = ("tx_late_max_s", "tx_late_p99_s", "dut_late_max_s", "dut_late_p99_s", "dut_late_ticks")
+
+
+def not_measured() -> dict:
+    """The lateness keys of a run that has no real-time pacing (in-process, lock-step): None."""
+    return {k: None for k in LATENESS_KEYS}
+
+
 def lateness(em_summary: dict, dut_summary: dict, output_lags_s: list[float], speed: float, rate_hz: float) -> dict:
     out = {"tx_late_max_s": _num(em_summary.get("lateness_max_s")),
            "tx_late_p99_s": _num(em_summary.get("lateness_p99_s")),

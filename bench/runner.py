@@ -204,8 +204,15 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     dut_counts = wiring.shim_counters(shim) if shim is not None else None
     extra = {"wall_s": wall_s, "realtime_factor": (n_total / rate) / wall_s if wall_s > 0 else math.inf,
              "imu_sent": imu_sent, "tx": wiring.tx_stats(tx), "faults_list": faults,
-             "imu_samples_expected": n_total, "rx_dropped_frames": None}  # lock-step: nothing to be late, no queue
+             "imu_samples_expected": n_total, "rx_dropped_frames": None,  # lock-step: nothing to be late, no queue
+             **_lock_step_lateness()}
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+def _lock_step_lateness() -> dict:
+    from bench import run_facts
+
+    return run_facts.not_measured()
 
 
 class _TruthRing:

@@ -166,3 +166,16 @@ def test_frozen_outputs_are_counted_not_judged():
     _feed(mon, _attitude(enc, 10, 0.2))
     mon.flush()
     assert len(rows) == 1 and mon.counts.ins_frames == n_ins + len(c.stream_messages("ins_attitude"))
+
+
+def test_an_in_process_run_reports_every_fact_key(tmp_path):
+    # lock-step in one process: complete by construction, nothing paced, no kernel queue
+    from bench import runner, scenario
+
+    scen = scenario.load_scenario("paper-fig6-8")
+    res = runner.run(scen, runner.RunOptions(out_dir=tmp_path, plot=False, duration_s=2.0))
+    f, r = res["frames"], res["run"]
+    assert f["imu_samples_expected"] == 200 and f["bench_imu_samples_seen"] == 200
+    assert f["bench_imu_samples_missing"] == 0 and f["bench_imu_frames_missing"] == 0
+    assert f["rx_dropped_frames"] is None
+    assert all(r[k] is None for k in run_facts.LATENESS_KEYS)
