@@ -189,8 +189,6 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
                     pass
                 done += len(chunk.k)
                 progress.update(len(chunk.k))
-            if ended_by == "last output" and not stop.stopped:
-                _drain_after_last_output(em, bus, recorder, monitor)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
