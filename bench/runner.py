@@ -332,8 +332,9 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
             em = procs["emulator"]
             t_wall_start = time.monotonic()
             last_seen = 0
-            deadline_after_end = None
-            last_imu_rx = t_wall_start
+            imu_done_at = None
+            last_imu_rx = last_output_rx = t_wall_start
+            k_output = -1
             counts = monitor.counts
             # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
             hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
@@ -346,6 +347,9 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                     monitor.on_frame(m)
                     if counts.imu_frames != n_imu:
                         last_imu_rx = now
+                    row = monitor.last_row
+                    if row is not None and row.k > k_output:  # the DUT's outputs advanced (not a repeat)
+                        k_output, last_output_rx = row.k, now
                     seen = counts.imu_samples_seen
                     if seen - last_seen >= 256:
                         progress.update(seen - last_seen)
@@ -361,14 +365,15 @@ def _run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> di
                     break
                 if em.poll() is not None:
                     # the IMU is done once the bench has read its last sample (or its stream has been
-                    # quiet for IMU_QUIET_S: the rest was lost); then give the DUT one INS cycle (in bus
-                    # time) to publish its last output, checked on every frame: a DUT that keeps
-                    # publishing its state must not keep the run open
-                    if deadline_after_end is None:
+                    # quiet for IMU_QUIET_S: the rest was lost); then the DUT has one INS cycle (in bus
+                    # time) after its latest new output to publish the next, checked on every frame: a
+                    # DUT that lags behind on a loaded host still delivers its outputs for the run's
+                    # samples, while one that keeps publishing the same state must not keep the run open
+                    if imu_done_at is None:
                         k_latest = monitor.k_imu_latest
                         if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S:
-                            deadline_after_end = now + max(0.5, 0.3 / max(opts.speed, 1e-6))
-                    elif now > deadline_after_end:
+                            imu_done_at = now
+                    elif now - max(imu_done_at, last_output_rx) > max(0.5, 0.3 / max(opts.speed, 1e-6)):
                         ended_by = "emulator ended"
                         break
                 if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
