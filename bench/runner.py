@@ -202,7 +202,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> dict:
     dut_counts = wiring.shim_counters(shim) if shim is not None else None
     extra = {"wall_s": wall_s, "realtime_factor": (n_total / rate) / wall_s if wall_s > 0 else math.inf,
              "imu_sent": imu_sent, "tx": wiring.tx_stats(tx), "faults_list": faults,
-             "imu_samples_expected": n_total, "rx_dropped_frames": None,  # lock-step: nothing to be late, no queue
+             "imu_samples_expected": n_total, "t_expected_s": n_total / rate,
+             "rx_dropped_frames": None,  # lock-step: nothing to be late, no queue
              **_lock_step_lateness()}
     return _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
 
@@ -461,7 +462,8 @@ def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, w
         time.sleep(0.02)
 
 
-def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool) -> None:
+def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool, ins_cycle_s: float = 0.1,
+                              dt_s: float = 0.01) -> None:
     """Stop-gap until the full verdict logic lands (issue 12): a run that lost data cannot pass.
     (Frames and samples the scenario's own [[faults]] drop or hold back are the stimulus, not a
     loss of the bench.)"""
@@ -472,6 +474,11 @@ def _minimal_incomplete_guard(result: dict, extra: dict, faults_injected: bool) 
         (f["rx_dropped_frames"] or 0, "frames dropped by the kernel before the bench read them")) if n]
     if extra.get("emulator_error"):
         why.append(extra["emulator_error"])
+    t_expected = extra.get("t_expected_s")
+    # the DUT publishes once per INS cycle, for the latest sample before its tick: its last output
+    # refers to a sample within one cycle plus one IMU period of the end
+    if not faults_injected and t_expected and result["t_end_s"] < t_expected - ins_cycle_s - dt_s - 1e-9:
+        why.append(f"the DUT's last output is for t = {result['t_end_s']:.2f} s of the {t_expected:.2f} s asked")
     if why and result["verdict"] in ("pass", "fail"):
         result["verdict"] = "inconclusive"
         result["reasons"] = [f"incomplete: {w}" for w in why] + result["reasons"]
@@ -531,7 +538,9 @@ def _finish(scenario, contract, out, opts, manifest, monitor, timeline, recorder
         v = oracle.judge(scenario, result["error"], timeline=cols, alignment_state=align_state)
         result["verdict"] = "pass" if v.passed else "fail"
         result["reasons"] = list(v.reasons)
-    _minimal_incomplete_guard(result, extra, faults_injected=bool(fault_list))
+    _minimal_incomplete_guard(result, extra, faults_injected=bool(fault_list),
+                              ins_cycle_s=contract.stream_messages("ins_attitude")[0].cycle_time_ms / 1000.0,
+                              dt_s=1.0 / float(scenario.imu.rate_hz))
     write_json(out / "result.json", result)
     if opts.plot and len(t):
         from bench.oracle import paper_marks

@@ -96,7 +96,7 @@ def test_the_dut_counters_are_reported_as_the_dut_gives_them():
 def _result(verdict="pass", **frames):
     base = run_facts.frame_counters(_counts(100), 100, 600, None, 0, 0, 600, 0)
     base.update(frames)
-    return {"verdict": verdict, "reasons": [], "frames": base}
+    return {"verdict": verdict, "reasons": [], "frames": base, "t_end_s": 1.0}
 
 
 @pytest.mark.parametrize("frames", [{"rx_dropped_frames": 3}, {"bench_imu_samples_missing": 1},
@@ -179,3 +179,13 @@ def test_an_in_process_run_reports_every_fact_key(tmp_path):
     assert f["bench_imu_samples_missing"] == 0 and f["bench_imu_frames_missing"] == 0
     assert f["rx_dropped_frames"] is None
     assert all(r[k] is None for k in run_facts.LATENESS_KEYS)
+
+
+def test_a_dut_whose_outputs_stop_short_of_the_end_is_not_judged():
+    # seen on the loaded host: all 2,000 samples reached the bench and the DUT, the DUT faulted
+    # once and its last output was for t = 5.0 s of the 20 s asked; the old verdict said pass
+    for t_end, verdict in ((5.0, "inconclusive"), (20.0 - 0.1, "pass")):
+        r = _result("pass")
+        r["t_end_s"] = t_end
+        _minimal_incomplete_guard(r, {"t_expected_s": 20.0}, faults_injected=False, ins_cycle_s=0.1, dt_s=0.01)
+        assert r["verdict"] == verdict, (t_end, r["reasons"])

@@ -95,9 +95,10 @@ def _check_judged_as_the_facts_allow(layout, probe, res, ref) -> None:
     allowed = ("inconclusive", "pass") if complete else ("inconclusive",)
     assert res["verdict"] in allowed, f"{layout}: the host did not keep up ({why}) and the verdict is " \
                                       f"{res['verdict']!r}: {res['reasons']}; {figures}"
-    if res["verdict"] == "inconclusive":
-        pytest.skip(f"{layout}: the host did not keep up at {probe.speed:g}x ({why}): inconclusive, as it must be; "
-                    f"{figures}")
+    # a DUT whose ticks ran late holds or regroups samples (its timing supervision), so its estimate
+    # need not be the in-process one: nothing more to compare
+    pytest.skip(f"{layout}: the host did not keep up at {probe.speed:g}x ({why}); verdict {res['verdict']}, "
+                f"as allowed; {figures}")
 
 
 @pytest.fixture(scope="module", params=["classic", "fd"])
