@@ -329,7 +329,10 @@ def _pid_of(session, argv0_name: str, marker: str) -> int:
     return pids[0]
 
 
-KILL_AFTER_SAMPLES = 300  # the emulator is killed once the bench has recorded this many samples' frames
+KILL_AFTER_LINES = 1000  # the emulator is killed once the bench's recording holds this many frames
+# a sample puts at most 7 lines in the recording: its 6 IMU frames, a tenth of the 10 Hz status frame
+# and eight tenths of the DUT's 8 INS messages at 10 Hz (6.9 < 7)
+LINES_PER_SAMPLE_MAX = 7
 
 
 def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_session, tmp_path):
@@ -341,8 +344,7 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     h = socketcan_session.spawn(_run_args("classic", tmp_path, channel=ch, speed=1.0))
     log = out / "frames.log"
     deadline = time.monotonic() + 120
-    # the recording's lines: 7 frames per sample (6 IMU + the 10 Hz status and INS outputs, about)
-    while not (log.exists() and log.stat().st_size > KILL_AFTER_SAMPLES * 6 * 40):
+    while not (log.exists() and log.read_bytes().count(b"\n") >= KILL_AFTER_LINES):
         assert h.poll() is None, h.stderr
         assert time.monotonic() < deadline, "the run did not start recording in 120 s"
         time.sleep(0.1)
@@ -354,7 +356,7 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     n_expected = int(DURATION_S * 100)  # 100 Hz IMU
     assert rc in JUDGED, h.stderr
     assert f["imu_samples_expected"] == n_expected
-    assert KILL_AFTER_SAMPLES <= f["bench_imu_samples_seen"] < n_expected, f
+    assert KILL_AFTER_LINES // LINES_PER_SAMPLE_MAX <= f["bench_imu_samples_seen"] < n_expected, f
     assert f["bench_imu_samples_missing"] == n_expected - f["bench_imu_samples_seen"]
     assert res["t_end_s"] < DURATION_S and res["run"]["imu_t_end_s"] < res["run"]["t_expected_s"] == DURATION_S
     assert res["run"]["emulator_exit_status"] == -9 and res["run"]["emulator_error"]
