@@ -121,6 +121,10 @@ class RunFacts:
     speed: float = 1.0
     faults_injected: bool = False
     ins_period_s: float = 0.1
+    imu_frames_missing: int | None = None
+    """IMU frames the transmitter says it sent that never reached the bench (None: not known)."""
+    source_error: str | None = None
+    """Why the IMU source stopped early (an emulator that died), None when it ran to its end."""
 
 
 def lateness_bounds_s(s: Scenario) -> tuple[float, float]:
@@ -149,6 +153,11 @@ def cannot_judge(s: Scenario, facts: RunFacts | None) -> list[str]:
             and facts.samples_seen < facts.expected_samples):
         out.append(f"run incomplete: the bench saw {facts.samples_seen} of the {facts.expected_samples} IMU samples "
                    "the scenario asks for")
+    if facts.imu_frames_missing and not facts.faults_injected:
+        out.append(f"recording incomplete: {facts.imu_frames_missing} IMU frames the transmitter sent never reached "
+                   "the bench")
+    if facts.source_error:
+        out.append(f"run incomplete: {facts.source_error}")
     sustained, spike = lateness_bounds_s(s)
     sp = facts.speed if facts.speed and facts.speed > 0 else 1.0
     for who, p99, mx in (("transmitter", facts.tx_late_p99_s, facts.tx_late_max_s),
