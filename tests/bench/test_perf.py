@@ -32,13 +32,16 @@ CASE_PREFIXES = ("1 end to end", "2 codec", "3 DUT shim", "4 pacing", "5 memory"
 
 # ------------------------------------------------------------------------------- the command
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
+def quick(tmp_path_factory, socketcan_session):
+    # case 6 measures SocketCAN: the tier's provider comes first, so on a fresh machine its tools
+    # are installed (IMU_BENCH_INSTALL=1, as make test asks) before perf looks for them
     out = tmp_path_factory.mktemp("perf")
     p = subprocess.run([IMU_BENCH, "perf", "--quick", "--json", str(out / "perf.json"),
                         "--markdown", str(out / "perf.md")], capture_output=True, text=True, timeout=600)
     return out, p
 
 
+@pytest.mark.socketcan
 def test_quick_runs_and_prints_every_row(quick):
     out, p = quick
     assert p.returncode == 0, p.stdout + p.stderr

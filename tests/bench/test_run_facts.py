@@ -5,12 +5,15 @@ from passing. No bus: frames are built with the contract's encoder and fed to th
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 import dbc
 from bench import run_facts
 from bench.monitor import Monitor, MonitorCounts
-from bench.runner import _minimal_incomplete_guard
+from bench import verdict
+from bench.scenario import load_scenario
 
 RATE_HZ = 100.0
 
@@ -93,28 +96,39 @@ def test_the_dut_counters_are_reported_as_the_dut_gives_them():
     assert f["bench_imu_samples_missing"] == 0  # the bench's own count is honest
 
 
-def _result(verdict="pass", **frames):
-    base = run_facts.frame_counters(_counts(100), 100, 600, None, 0, 0, 600, 0)
-    base.update(frames)
-    return {"verdict": verdict, "reasons": [], "frames": base, "t_end_s": 1.0}
+def _facts(**kw):
+    """The facts of a complete 1x run across processes of 100 samples (600 frames), overridden by kw."""
+    base = dict(expected_end_s=1.0, expected_samples=100, samples_seen=100, t_end_s=1.0, rx_dropped_frames=0,
+                imu_frames_missing=0, speed=1.0)
+    base.update(kw)
+    return verdict.RunFacts(**base)
 
 
-@pytest.mark.parametrize("frames", [{"rx_dropped_frames": 3}, {"bench_imu_samples_missing": 1},
-                                    {"bench_imu_frames_missing": 2}])
-def test_a_run_that_lost_data_is_not_judged(frames):
-    for verdict in ("pass", "fail"):
-        r = _result(verdict, **frames)
-        _minimal_incomplete_guard(r, {}, faults_injected=False)
-        assert r["verdict"] == "inconclusive" and r["reasons"][0].startswith("incomplete: ")
+PAPER = load_scenario("paper-fig6-8")
 
 
-def test_a_complete_run_keeps_its_verdict_and_a_killed_emulator_does_not():
-    r = _result("pass")
-    _minimal_incomplete_guard(r, {}, faults_injected=False)
-    assert r["verdict"] == "pass" and r["reasons"] == []
-    r = _result("pass")
-    _minimal_incomplete_guard(r, {"emulator_error": "imu-emulator ended with status -9: ..."}, faults_injected=False)
-    assert r["verdict"] == "inconclusive"
+@pytest.mark.parametrize("facts", [{"rx_dropped_frames": 3}, {"samples_seen": 99}, {"imu_frames_missing": 2},
+                                   {"source_error": "imu-emulator ended with status -9: ..."}])
+def test_a_run_that_lost_data_cannot_be_judged(facts):
+    assert verdict.cannot_judge(PAPER, _facts()) == []
+    reasons = verdict.cannot_judge(PAPER, _facts(**facts))
+    assert len(reasons) == 1 and reasons[0].startswith(("recording incomplete", "run incomplete")), reasons
+
+
+def test_frames_the_scenario_drops_on_purpose_are_the_stimulus_not_a_loss():
+    assert verdict.cannot_judge(PAPER, _facts(samples_seen=90, imu_frames_missing=60, faults_injected=True)) == []
+
+
+def test_a_dut_whose_outputs_stop_short_of_the_end_fails_unless_the_host_fell_behind():
+    # seen on the loaded host: all samples reached the bench and the DUT, the DUT faulted once and
+    # its last output was for t = 5.0 s of the 20 s asked; the old verdict said pass. On a complete
+    # recording from a host that kept up that is the DUT's failure; behind real time it is the host's.
+    f = _facts(expected_end_s=20.0, expected_samples=2000, samples_seen=2000)
+    assert verdict.end_short(dataclasses.replace(f, t_end_s=5.0)) is not None
+    assert verdict.end_short(dataclasses.replace(f, t_end_s=20.0 - 0.1)) is None  # within one INS cycle
+    sustained, spike = verdict.lateness_bounds_s(PAPER)
+    late = dataclasses.replace(f, t_end_s=5.0, dut_late_max_s=2.0 * spike, dut_late_p99_s=2.0 * sustained)
+    assert any(r.startswith("host could not keep real time: DUT") for r in verdict.cannot_judge(PAPER, late))
 
 
 def test_lateness_from_the_summaries():
@@ -179,13 +193,3 @@ def test_an_in_process_run_reports_every_fact_key(tmp_path):
     assert f["bench_imu_samples_missing"] == 0 and f["bench_imu_frames_missing"] == 0
     assert f["rx_dropped_frames"] is None
     assert all(r[k] is None for k in run_facts.LATENESS_KEYS)
-
-
-def test_a_dut_whose_outputs_stop_short_of_the_end_is_not_judged():
-    # seen on the loaded host: all 2,000 samples reached the bench and the DUT, the DUT faulted
-    # once and its last output was for t = 5.0 s of the 20 s asked; the old verdict said pass
-    for t_end, verdict in ((5.0, "inconclusive"), (20.0 - 0.1, "pass")):
-        r = _result("pass")
-        r["t_end_s"] = t_end
-        _minimal_incomplete_guard(r, {"t_expected_s": 20.0}, faults_injected=False, ins_cycle_s=0.1, dt_s=0.01)
-        assert r["verdict"] == verdict, (t_end, r["reasons"])
