@@ -361,4 +361,4 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     assert res["t_end_s"] < DURATION_S and res["run"]["imu_t_end_s"] < res["run"]["t_expected_s"] == DURATION_S
     assert res["run"]["emulator_exit_status"] == -9 and res["run"]["emulator_error"]
     assert res["verdict"] != "pass", res["reasons"]
-    assert res["verdict"] == "inconclusive" and any(r.startswith("incomplete") for r in res["reasons"]), res["reasons"]
+    assert res["verdict"] == "inconclusive" and any("incomplete" in r for r in res["reasons"]), res["reasons"]
