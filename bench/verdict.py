@@ -160,18 +160,25 @@ def cannot_judge(s: Scenario, facts: RunFacts | None) -> list[str]:
         out.append(f"run incomplete: {facts.source_error}")
     sustained, spike = lateness_bounds_s(s)
     sp = facts.speed if facts.speed and facts.speed > 0 else 1.0
-    for who, p99, mx in (("transmitter", facts.tx_late_p99_s, facts.tx_late_max_s),
-                         ("DUT", facts.dut_late_p99_s, facts.dut_late_max_s)):
+    # the transmitter's lateness is the IMU's timing as a DUT with its own clock sees it: a
+    # transport delay, bounded by the loop bandwidth (p99) and the DUT's input timeout (max). The
+    # DUT shim computes on the IMU's sample time base (SampleCounter), so its own tick lateness
+    # changes nothing it computes until its input supervision trips: its bound is that timeout.
+    for who, p99, mx, p99_bound, why in (
+            ("transmitter", facts.tx_late_p99_s, facts.tx_late_max_s, sustained,
+             "max(0.1 rad / w_c, 1 sample)"),
+            ("DUT", facts.dut_late_p99_s, facts.dut_late_max_s, spike,
+             f"the DUT's {DUT_TIMEOUT_PERIODS:g}-sample input timeout")):
         bad = []
-        if p99 is not None and p99 * sp > sustained:
+        if p99 is not None and p99 * sp > p99_bound:
             bad.append(f"p99 {p99 * 1e3:.1f} ms")
         if mx is not None and mx * sp > spike:
             bad.append(f"max {mx * 1e3:.1f} ms")
         if bad:
             ticks = f", {facts.dut_late_ticks} late ticks" if who == "DUT" and facts.dut_late_ticks else ""
             out.append(f"host could not keep real time: {who} lateness {' and '.join(bad)}{ticks} at speed {sp:g} "
-                       f"(bounds: p99 {sustained / sp * 1e3:.1f} ms, max {spike / sp * 1e3:.1f} ms wall = "
-                       f"max(0.1 rad / w_c, 1 sample) and the DUT's {DUT_TIMEOUT_PERIODS:g}-sample timeout)")
+                       f"(bounds: p99 {p99_bound / sp * 1e3:.1f} ms = {why}, max {spike / sp * 1e3:.1f} ms wall = "
+                       f"the DUT's {DUT_TIMEOUT_PERIODS:g}-sample input timeout)")
     return out
 
 
