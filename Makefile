@@ -3,12 +3,13 @@
 #   make test   the whole test suite, the SocketCAN tier included; it may apt-get install the
 #               tier's user-mode-linux, kmod, can-utils (IMU_BENCH_INSTALL=1, root on Debian)
 #   make check  the fast tier for everyday work: no SocketCAN, no slow tests, nothing installed
+#   make slow   the slow tier: the mutation grid, the 50-seed noise campaign, the signal chaos (tens of minutes)
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test check venv wiredoc perf clean
+.PHONY: demo test check slow venv wiredoc perf clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { \
@@ -26,10 +27,13 @@ demo: $(STAMP)
 	$(BIN)/imu-bench run paper-fig6-8 --out runs/demo --force
 
 test: $(STAMP)
-	IMU_BENCH_INSTALL=1 $(BIN)/python -m pytest
+	IMU_BENCH_INSTALL=1 $(BIN)/python -m pytest -n 2 --dist loadgroup
+
+slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow
 
 check: $(STAMP)
-	$(BIN)/python -m pytest -m 'not socketcan and not slow'
+	$(BIN)/python -m pytest -n 2 -m 'not socketcan and not slow'
 
 wiredoc: $(STAMP)
 	$(BIN)/imu-bench wiredoc

@@ -37,16 +37,3 @@ def paper_runs(tmp_path_factory):
     """The paper's case as specified (issue 5's file) and with negligible quantisation (paper-fine)."""
     d = tmp_path_factory.mktemp("paper")
     return {name: run_case(d, name, plot=True) for name in ("paper-fig6-8", "paper-fine", "paper-rise")}
-
-
-def pytest_collection_modifyitems(config, items):
-    """``slow`` acceptance tests (the mutation grid, the 50-seed noise campaign: minutes each) run
-    only when asked: ``pytest -m slow`` or ``IMU_BENCH_SLOW=1``."""
-    import os
-
-    if "slow" in (config.getoption("-m") or "") or os.environ.get("IMU_BENCH_SLOW", "").lower() in ("1", "true", "yes"):
-        return
-    skip = pytest.mark.skip(reason="slow acceptance test: run with -m slow or IMU_BENCH_SLOW=1")
-    for item in items:
-        if item.get_closest_marker("slow") is not None and "acceptance" in str(item.path):
-            item.add_marker(skip)
