@@ -18,6 +18,7 @@ from importlib import metadata
 from pathlib import Path
 
 import can
+import can.util
 
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc")
 
@@ -82,6 +83,24 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def blf_channels(write):
+    """BLF numbers channels in 16 bits (python-can takes the trailing digits of the name, plus 1):
+    a frame whose channel gives no such number (the in-process bus's long unique name ends in a
+    large one) is written on the writer's default channel 1, as a copy (the frame is shared)."""
+    import copy
+
+    def on_frame(frame: can.Message) -> None:
+        n = can.util.channel2int(frame.channel)
+        if n is not None and 0 <= n < 0xFFFF:
+            write(frame)
+            return
+        f = copy.copy(frame)
+        f.channel = None
+        write(f)
+
+    return on_frame
+
+
 class Recorder:
     """A bus recording: frames to a python-can log, flushed regularly; counts per direction."""
 
@@ -95,6 +114,8 @@ class Recorder:
         # candump format: python-can's writer with a faster line builder (same bytes); other formats: can.Logger
         self._writer = CandumpWriter(self.path) if self.path.suffix.lower() == ".log" else can.Logger(str(self.path))
         self._write_frame = self._writer.on_message_received
+        if self.path.suffix.lower() == ".blf":
+            self._write_frame = blf_channels(self._write_frame)
         self._flush_every = max(1, int(flush_every))
         self._since_flush = 0
         self.frames = 0

@@ -69,8 +69,13 @@ def bytes_per_frame(layout: str, suffix: str, t_end_s: float, channel: str) -> t
         def size(frames) -> int:
             p = Path(d) / f"m{len(os.listdir(d))}{suffix}"
             w = _writer(p)
+            write = w.on_message_received
+            if suffix == ".blf":
+                from bench.recorder import blf_channels
+
+                write = blf_channels(write)  # as the recorder writes it
             for f in frames:
-                w.on_message_received(f)
+                write(f)
             w.stop()
             return p.stat().st_size
 
