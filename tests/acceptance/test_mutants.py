@@ -73,8 +73,14 @@ SCENARIOS = {
     "lat 85S": ("paper-fig6-8", {**SHORT, "site.latitude_deg": -85.0}),
     "lat 60S tilted": ("paper-fig6-8", {**SHORT, "site.latitude_deg": -60.0, "truth.roll_deg": 3.0, "truth.pitch_deg": -2.0,
                                         "alignment.initial_roll_deg": 3.0, "alignment.initial_pitch_deg": -2.0}),
-    "damping 2": ("paper-fig6-8", {**SHORT, "alignment.corner_hz": 0.5, "alignment.damping": 2.0}),
-    "slow loop 0.05 Hz": ("paper-fig6-8", {"imu.rate_hz": 50, "alignment.fine_s": 150.0, "alignment.corner_hz": 0.05}),
+    # the averaging starts once the overdamped loop's slow pole w (zeta - sqrt(zeta^2 - 1)) = 0.84 /s
+    # has decayed 5 time constants (the default 1.2 s suits the 2 Hz loop): otherwise the averaged
+    # heading carries the start-up transient and the oracle rightly calls the run unsettled
+    "damping 2": ("paper-fig6-8", {**SHORT, "alignment.corner_hz": 0.5, "alignment.damping": 2.0,
+                                   "alignment.settle_s": 5.0 / (math.pi * (2.0 - math.sqrt(3.0)))}),
+    # averaging from 5 / (zeta w_c) = 22.5 s after fine start, when the slow loop has settled
+    "slow loop 0.05 Hz": ("paper-fig6-8", {"imu.rate_hz": 50, "alignment.fine_s": 150.0, "alignment.corner_hz": 0.05,
+                                           "alignment.settle_s": 5.0 / (0.707 * 2 * math.pi * 0.05)}),
     "noise, coarse, 0.1 Hz": ("paper-fine", {**NOISE, "imu.rate_hz": 50, "site.latitude_deg": 45.0, "alignment.initial": "coarse",
                                              "alignment.coarse_s": 30.0, "alignment.corner_hz": 0.1, "alignment.fine_s": 120.0,
                                              "alignment.settle_s": 10.0 / (0.707 * 2 * math.pi * 0.1)}),
