@@ -71,14 +71,15 @@ def private_open(path: Path) -> int:
     return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
 
 
-def atomic_write_json(path: Path, obj) -> None:
-    """Write JSON so that a reader on the other side of hostfs sees all of it or nothing.
-
-    The file is private (0600): spool files carry command lines and environments."""
+def write_private(path: Path, data: bytes) -> None:
+    """Write ``path`` atomically, mode 0600: a fresh temporary file (O_EXCL|O_NOFOLLOW, see
+    :func:`private_open`), then rename, so a reader on the other side of hostfs sees all of it or
+    nothing. The one private writer of the SocketCAN tier (bench.socketcan_trust re-exports it)."""
+    path = Path(path)
     tmp = path.with_name(f"{path.name}.tmp{os.getpid()}.{os.urandom(4).hex()}")
     try:
-        with open(private_open(tmp), "w") as f:
-            json.dump(obj, f)
+        with os.fdopen(private_open(tmp), "wb") as f:
+            f.write(data)
             f.flush()
         os.replace(tmp, path)
     except BaseException:
@@ -87,6 +88,11 @@ def atomic_write_json(path: Path, obj) -> None:
         except OSError:
             pass
         raise
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    """Write JSON privately and atomically (spool files carry command lines and environments)."""
+    write_private(path, json.dumps(obj).encode())
 
 
 def read_json(path: Path):

@@ -23,12 +23,12 @@ from __future__ import annotations
 import fnmatch
 import hashlib
 import os
-import secrets
 import stat
 from pathlib import Path
 from typing import Mapping, Sequence
 
 from bench.errors import InputError
+from bench.socketcan_guest import write_private  # noqa: F401 - the one private atomic writer, re-exported
 
 ENV_STATE_DIR = "IMU_BENCH_VCAN_STATE_DIR"
 ENV_INSTALL = "IMU_BENCH_INSTALL"
@@ -140,24 +140,6 @@ def clear_state(path: Path, names: Sequence[str], patterns: Sequence[str] = ()) 
 
 
 # ----------------------------------------------------------------------------- private files
-def write_private(path: Path, data: bytes) -> None:
-    """Write ``path`` atomically, mode 0600: a fresh temporary file (O_EXCL|O_NOFOLLOW), then rename."""
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}.{secrets.token_hex(4)}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def allowed_environment(env: Mapping[str, str]) -> dict[str, str]:
     """The variables of ``env`` that :data:`ENV_ALLOW` names (exact names or ``*`` patterns)."""
     return {k: v for k, v in env.items() if any(fnmatch.fnmatchcase(k, p) for p in ENV_ALLOW)}
