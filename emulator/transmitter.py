@@ -50,6 +50,18 @@ TIME_TAG_MODULUS = 1 << 24
 _SEND_ERRORS = (can.CanOperationError, can.CanTimeoutError)
 
 
+_Message = can.Message
+_new_message = object.__new__  # a frame without can.Message's keyword parsing: every slot set below
+
+
+def _rows_of(m) -> tuple:
+    """(id, extended, fd, bitrate switch, payload bytes, length) of a message's batch rows."""
+    spec = m.spec
+    n = spec.length
+    return (spec.frame_id, spec.is_extended_id, spec.is_fd, spec.bitrate_switch,
+            memoryview(m.payload.tobytes()), n)
+
+
 class FrameFault(Protocol):
     """What the fault hook accepts (``bind`` is optional)."""
 
@@ -91,7 +103,7 @@ class Transmitter:
 
     def __init__(self, bus: can.BusABC, contract: "dbc.Contract", config: ImuConfig, *, clock: Clock | None = None,
                  faults: Sequence[FaultLike] | None = None, retry_timeout_s: float = 0.5,
-                 retry_interval_s: float = 2e-4) -> None:
+                 retry_interval_s: float = 2e-4, batch: bool = False) -> None:
         if not isinstance(config, ImuConfig):
             raise TypeError(f"config must be an ImuConfig, got {type(config).__name__}")
         self.bus = bus
@@ -112,7 +124,18 @@ class Transmitter:
                 f"rate_hz = {config.rate_hz!r} must give a whole number of samples per status cycle of "
                 f"{status_cycle_ms} ms (IMU_STATUS cycle time in {contract.path.name}), got {per_status:g}")
         self.status_every = int(round(per_status))
-        self.encoder = contract.encoder()
+        # batch: a chunk's frames encoded at once (dbc.batch, the same bytes); the encoder is then a
+        # dbc.batch.BatchEncoder, which a fault may use exactly as the per-frame one
+        self.batch = bool(batch)
+        if self.batch:
+            from dbc.batch import BatchEncoder
+
+            self.encoder = BatchEncoder(contract)
+        else:
+            self.encoder = contract.encoder()
+        self._batch_chunk: ImuChunk | None = None
+        self._batch_rows: tuple = ()
+        self._batch_ok = 0
         self._faults: list[Callable[[list, float, int], list]] = []
         for f in faults or ():
             apply = getattr(f, "apply", None)
@@ -159,7 +182,39 @@ class Transmitter:
 
     def frames_for_sample(self, chunk: ImuChunk, i: int) -> list[can.Message]:
         """The frames of row i (and the status frame when ``k`` is a multiple of the status
-        cycle), timestamped with the sample time ``t_s`` (the IMU time base), faults applied."""
+        cycle), timestamped with the sample time ``t_s`` (the IMU time base), faults applied.
+
+        In batch mode the chunk's rows are encoded at once (:meth:`_encode_chunk`) and taken in
+        order; anything else (a row out of order, a row the batch cannot vouch for, a fault that
+        reset or advanced the encoder) goes frame by frame from the counters it would have had."""
+        if self.batch:
+            if chunk is not self._batch_chunk:
+                self._encode_chunk(chunk)
+            enc = self.encoder
+            if i == enc.position and i < self._batch_ok and enc.planned:
+                enc.position = i + 1
+                k = self._batch_k[i]
+                t = self._batch_t[i]
+                self.samples += 1
+                frames = []
+                for fid, ext, fd, brs, buf, n in self._batch_rows:
+                    m = _new_message(_Message)
+                    m.timestamp = t
+                    m.arbitration_id = fid
+                    m.is_extended_id = ext
+                    m.is_remote_frame = m.is_error_frame = m.error_state_indicator = False
+                    m.channel = None
+                    m.dlc = n
+                    m.data = bytearray(buf[i * n:(i + 1) * n])
+                    m.is_fd = fd
+                    m.is_rx = True
+                    m.bitrate_switch = brs
+                    frames.append(m)
+                if k % self.status_every == 0:
+                    frames.extend(self._status_frames(i, t))
+                for apply in self._faults:
+                    frames = list(apply(frames, t, k))
+                return frames
         k = int(self._rows(chunk)[0][i])
         t = self._cache[1][i]
         self.samples += 1
@@ -169,6 +224,49 @@ class Transmitter:
         for apply in self._faults:
             frames = list(apply(frames, t, k))
         return frames
+
+    def _encode_chunk(self, chunk: ImuChunk) -> None:
+        """Encode every row of a chunk (and its status rows) at once and plan the counters."""
+        import numpy as np
+
+        enc = self.encoder
+        enc.settle()
+        k, t, *_ = self._rows(chunk)
+        n = len(k)
+        g = chunk.gyro_counts % COUNTER_MODULUS
+        a = chunk.accel_counts % COUNTER_MODULUS
+        cols = {"SampleCounter": chunk.k % SAMPLE_COUNTER_MODULUS, "GyroCountX": g[:, 0], "GyroCountY": g[:, 1],
+                "GyroCountZ": g[:, 2], "AccelCountX": a[:, 0], "AccelCountY": a[:, 1], "AccelCountZ": a[:, 2]}
+        rows = enc.encode_rows(SAMPLE_STREAM, cols, n)
+        is_status = (chunk.k % self.status_every) == 0
+        idx = np.flatnonzero(is_status)
+        st_cols = {"TimeTag": np.rint(chunk.t_s[idx] * 1000.0).astype(np.int64) % TIME_TAG_MODULUS,
+                   "GyroTemp": chunk.gyro_temp_degC[idx], "AccelTemp": chunk.accel_temp_degC[idx],
+                   "WarmingUp": chunk.warming_up[idx].astype(np.int64), "GyroBitFail": 0, "AccelBitFail": 0,
+                   "DitherRaw": self._dither_raw}
+        st = enc.encode_rows(STATUS_STREAM, st_cols, len(idx))
+        ok = rows.n_ok
+        if st.n_ok < len(idx):
+            ok = min(ok, int(idx[st.n_ok]))
+        used = {m.spec.name: range(n + 1) for m in rows.messages}
+        st_used = np.concatenate(([0], np.cumsum(is_status)))
+        used.update({m.spec.name: st_used for m in st.messages})
+        enc.plan(used)
+        self._batch_rows = tuple(_rows_of(m) for m in rows.messages)
+        self._batch_status = tuple(_rows_of(m) for m in st.messages)
+        self._status_row = np.cumsum(is_status) - 1  # sample row -> its status row
+        self._batch_ok = ok
+        self._batch_k, self._batch_t = k, t
+        self._batch_chunk = chunk
+
+    def _status_frames(self, i: int, t: float) -> list[can.Message]:
+        j = int(self._status_row[i])
+        out = []
+        for fid, ext, fd, brs, buf, n in self._batch_status:
+            out.append(can.Message(timestamp=t, arbitration_id=fid, is_extended_id=ext,
+                                   data=bytearray(buf[j * n:(j + 1) * n]), is_fd=fd,
+                                   bitrate_switch=brs, channel=None, check=False))
+        return out
 
     def iter_frames(self, chunk: ImuChunk) -> Iterator[tuple[float, list[can.Message]]]:
         """``(t_s, frames)`` for every sample of a chunk, in order (lock-step use)."""
@@ -206,6 +304,12 @@ class Transmitter:
                 break
         return sent
 
+    def count_sent(self, frames: Sequence[can.Message]) -> int:
+        """Count frames handed to a transport that cannot refuse one (an in-memory lock-step bus)
+        as :meth:`send` would have counted them; returns how many."""
+        n = len(frames)
+        self.frames_sent += n
+        return n
 
     @property
     def stats(self) -> TxStats:

@@ -7,7 +7,8 @@ the source puts on the wire for it. For every step the loop
    python-can's ``virtual`` bus in a run, directly in a replay) and gives back the frames as
    received;
 2. gives each received frame to every frame observer (``on_frame(frame)``: the recorder, the
-   monitor, a tracer; python-can's ``Listener`` with a shorter name) and to the DUT
+   monitor, a tracer; python-can's ``Listener`` with a shorter name; or, to an observer with
+   ``on_frames(frames)``, the received frames at once, before the DUT sees them) and to the DUT
    (``dut.on_frame(frame, t_s)``);
 3. ticks the DUT once (``dut.tick(t_s)``); its frames, as the transport returns them (read back
    from the bus when the DUT sends on it), go to the frame observers, and the tick observers get
@@ -21,7 +22,8 @@ stopped loop drains, and says so in its :class:`LockstepStats`.
 Sources: :func:`emulator_steps` (the emulator's generator and transmitter, faults applied by the
 transmitter's hook) and :func:`timestamped_steps` (frames with IMU times, e.g. from a log: each
 frame goes to the step of its sample, a late one to the next step). Transports:
-:class:`VirtualBusTransport` and :class:`DirectTransport`.
+:class:`VirtualBusTransport`, :class:`DirectTransport` and, in bench.run.memory, the in-memory
+``MemoryTransport`` (the virtual bus's frames, bit for bit, without the bus).
 """
 
 from __future__ import annotations
@@ -166,7 +168,9 @@ def run_lockstep(source: Iterable[Step], transport: Transport, dut: Dut | None =
     ``on_block_end(step)``; each is called in the order given. Without a DUT (an external one on
     a real bus) there is no delivery to it and no tick.
     """
-    frame_obs = [o.on_frame for o in observers if hasattr(o, "on_frame")]
+    # an observer with on_frames(frames) gets the frames of each delivery, return and drain at once
+    batch_obs = [o.on_frames for o in observers if hasattr(o, "on_frames")]
+    frame_obs = [o.on_frame for o in observers if hasattr(o, "on_frame") and not hasattr(o, "on_frames")]
     tick_obs = [o.on_tick for o in observers if hasattr(o, "on_tick")]
     block_obs = [o.on_block_end for o in observers if hasattr(o, "on_block_end")]
     deliver, returned = transport.deliver, transport.returned
@@ -188,34 +192,52 @@ def run_lockstep(source: Iterable[Step], transport: Transport, dut: Dut | None =
         stats.steps += 1
         stats.source_frames += len(frames)
         got = deliver(frames)
-        for m in got:
-            stats.delivered_frames += 1
-            for f in frame_obs:
-                f(m)
-            if dut_frame is not None:
+        if not isinstance(got, (list, tuple)):
+            got = list(got)
+        stats.delivered_frames += len(got)
+        for b in batch_obs:
+            b(got)
+        if frame_obs:
+            for m in got:
+                for f in frame_obs:
+                    f(m)
+                if dut_frame is not None:
+                    dut_frame(m, t)
+        elif dut_frame is not None:
+            for m in got:
                 dut_frame(m, t)
         if dut_tick is not None:
             out = dut_tick(t)
             stats.dut_frames += len(out)
-            for m in returned(out):
+            back = returned(out)
+            if batch_obs:
+                if not isinstance(back, (list, tuple)):
+                    back = list(back)
+                for b in batch_obs:
+                    b(back)
+            for m in back:
                 for f in frame_obs:
                     f(m)
             for f in tick_obs:
                 f(step, dut, out)
         if step.block_end:
-            _drain(transport, frame_obs, block_obs, step)
+            _drain(transport, frame_obs, batch_obs, block_obs, step)
             pending_drain = False
         else:
             pending_drain = True
     if pending_drain or stats.stopped:
-        _drain(transport, frame_obs, block_obs, step)
+        _drain(transport, frame_obs, batch_obs, block_obs, step)
     return stats
 
 
-def _drain(transport: Transport, frame_obs: list, block_obs: list, step: Step | None) -> None:
-    for m in transport.drain():
-        for f in frame_obs:
-            f(m)
+def _drain(transport: Transport, frame_obs: list, batch_obs: list, block_obs: list, step: Step | None) -> None:
+    got = list(transport.drain())
+    if got:
+        for b in batch_obs:
+            b(got)
+        for m in got:
+            for f in frame_obs:
+                f(m)
     if step is not None:
         for f in block_obs:
             f(step)

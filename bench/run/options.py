@@ -31,7 +31,7 @@ ShimFactory = Callable[["dut_shim.ShimConfig", "dbc.Contract", "can.BusABC"], "D
 @dataclass
 class RunOptions:
     out_dir: Path
-    bus: BusSpec | None = None  # None: in-process virtual bus, lock-step
+    bus: BusSpec | None = None  # None: in process, lock-step (over ``transport``)
     speed: float = 1.0
     dut: str = "shim"  # "shim" or "external"
     log_name: str = "frames.log"
@@ -44,6 +44,12 @@ class RunOptions:
     # in-process only: build the DUT from (ShimConfig, contract, tx_bus) instead of dut_shim.Shim,
     # e.g. a deliberately wrong DUT in the tests that prove the verdict can fail
     shim_factory: Optional[ShimFactory] = None
+    # in-process only: "memory" (bench.run.memory, the default: the virtual bus's frames without the
+    # bus) or "virtual" (python-can's virtual bus, as `imu-bench run -i virtual`); the same artifacts
+    transport: str = "memory"
+    # no recording and no plot (campaigns): result.json's run.recording is false, artifacts.log null;
+    # the monitor still checks every frame and the verdict is the same
+    results_only: bool = False
 
 
 class RunInterrupted(BenchError):
@@ -102,12 +108,12 @@ def manifest_content(scenario, contract, opts: RunOptions, mode: str) -> dict:
         "scenario_data": scenario.to_dict(),
         "seed": scenario.run.seed,
         "mode": mode,
-        "interface": opts.bus.describe() if opts.bus else "virtual (in-process, lock-step)",
+        "interface": opts.bus.describe() if opts.bus else f"{opts.transport} (in-process, lock-step)",
         "speed": opts.speed if opts.bus else None,
         "dut": opts.dut,
         "layout": contract.layout,
         "dbc": {contract.path.name: contract.sha256},
-        "log": opts.log_name,
+        "log": None if opts.results_only else opts.log_name,
         "faults": [],
         **opts.extra_manifest,
     }

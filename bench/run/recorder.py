@@ -37,6 +37,9 @@ class CandumpWriter(can.CanutilsLogWriter):
     def __init__(self, file, channel: str = "vcan0", append: bool = False, aliases: dict[str, str] | None = None):
         super().__init__(file, channel=channel, append=append)
         self._channel_names: dict = dict(aliases or {})  # a channel written under another name
+        # a data frame's line is "(ts) " + head + hex + tail; head and tail depend only on these
+        self._heads: dict = {}
+        self._last_ts: tuple = (None, "")  # the last timestamp and its text: a sample's frames share one
 
     def _channel_name(self, channel) -> str:
         try:
@@ -53,6 +56,52 @@ class CandumpWriter(can.CanutilsLogWriter):
         if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
             channel = f"can{channel}"
         return f"{channel}"
+
+    def write_frames(self, frames) -> None:
+        """:meth:`on_message_received` for each frame, in order, as one write."""
+        lines = []
+        add = lines.append
+        heads = self._heads
+        for msg in frames:
+            if msg.is_error_frame or msg.is_remote_frame:
+                if lines:
+                    self.file.write("".join(lines))
+                    lines.clear()
+                super().on_message_received(msg)
+                continue
+            first = self.last_timestamp
+            ts = msg.timestamp
+            if first is None:
+                first = self.last_timestamp = ts or 0.0
+            if ts is None or ts < first:
+                ts = first
+            last = self._last_ts
+            if ts == last[0] and type(ts) is type(last[0]):
+                tss = last[1]
+            else:
+                tss = f"({ts:f}) "
+                self._last_ts = (ts, tss)
+            try:
+                key = (msg.arbitration_id, msg.is_extended_id, msg.is_rx, msg.is_fd, msg.bitrate_switch,
+                       msg.error_state_indicator, msg.channel)
+                ht = heads.get(key)
+            except TypeError:  # an unhashable channel
+                key, ht = None, None
+            if ht is None:
+                ht = self._head_tail(msg)
+                if key is not None:
+                    heads[key] = ht
+            add(f"{tss}{ht[0]}{msg.data.hex().upper()}{ht[1]}")
+        if lines:
+            self.file.write("".join(lines))
+
+    def _head_tail(self, msg: can.Message) -> tuple[str, str]:
+        ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+        eol = " R\n" if msg.is_rx else " T\n"
+        if msg.is_fd:
+            flags = (1 if msg.bitrate_switch else 0) | (2 if msg.error_state_indicator else 0)
+            return f"{self._channel_name(msg.channel)} {ident}##{flags:X}", eol
+        return f"{self._channel_name(msg.channel)} {ident}#", eol
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame:
@@ -143,6 +192,7 @@ class Recorder:
         self._writer = (CandumpWriter(self.path, aliases=channel_aliases) if self.path.suffix.lower() == ".log"
                         else can.Logger(str(self.path)))
         self._write_frame = self._writer.on_message_received
+        self._write_many = getattr(self._writer, "write_frames", None)
         if self.path.suffix.lower() in CHANNEL_NUMBER_LIMITS:
             self._write_frame = numbered_channels(self._write_frame, self.path.suffix.lower())
         self._flush_every = max(1, int(flush_every))
@@ -156,6 +206,25 @@ class Recorder:
         self._since_flush += 1
         if self._since_flush >= self._flush_every:
             self.flush()
+
+    def write_frames(self, frames) -> None:
+        """Every frame of ``frames``, in order: :meth:`on_frame` for each, in one go."""
+        n = len(frames)
+        if not n:
+            return
+        if self._write_many is not None:
+            self._write_many(frames)
+        else:
+            for f in frames:
+                self._write_frame(f)
+        self.frames += n
+        self._since_flush += n
+        if self._since_flush >= self._flush_every:
+            self.flush()
+
+    def batched(self) -> "_Batched":
+        """This recorder as a lock-step observer taking a step's frames at once (``on_frames``)."""
+        return _Batched(self)
 
     def flush(self) -> None:
         self._since_flush = 0
@@ -175,6 +244,37 @@ class Recorder:
         self.close()
 
 
+class _Batched:
+    """A recorder's ``write_frames`` as a lock-step ``on_frames`` observer."""
+
+    __slots__ = ("on_frames",)
+
+    def __init__(self, recorder: Recorder):
+        self.on_frames = recorder.write_frames
+
+
+class NullRecorder:
+    """No recording (a results-only run): frames are seen and not kept; ``frames`` stays 0."""
+
+    frames = 0
+    closed = False
+
+    def on_frame(self, frame) -> None:
+        pass
+
+    def on_frames(self, frames) -> None:
+        pass
+
+    def batched(self) -> "NullRecorder":
+        return self
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
 class TruthWriter:
     """The truth time series (CSV, streaming): t_s and the true attitude of every sample."""
 
@@ -187,13 +287,18 @@ class TruthWriter:
         self._w.writerow(self.COLUMNS)
         self.every = max(1, int(every))
 
+    # one row as csv.writer (the excel dialect: "," between, "\r\n" after, numbers never quoted) writes it
+    _ROW = "%d,%.6f,%.12g,%.12g,%.12g,%.4f,%.4f,%d\r\n"
+
     def write_chunk(self, chunk) -> None:
         sl = slice(None, None, self.every)
-        rows = zip(chunk.k[sl], chunk.t_s[sl], chunk.truth_roll_rad[sl], chunk.truth_pitch_rad[sl],
-                   chunk.truth_heading_rad[sl], chunk.gyro_temp_degC[sl], chunk.accel_temp_degC[sl],
-                   chunk.warming_up[sl])
-        self._w.writerows((int(k), f"{t:.6f}", f"{r:.12g}", f"{p:.12g}", f"{h:.12g}", f"{g:.4f}", f"{a:.4f}", int(w))
-                          for k, t, r, p, h, g, a, w in rows)
+        cols = (chunk.k[sl], chunk.t_s[sl], chunk.truth_roll_rad[sl], chunk.truth_pitch_rad[sl],
+                chunk.truth_heading_rad[sl], chunk.gyro_temp_degC[sl], chunk.accel_temp_degC[sl],
+                chunk.warming_up[sl])
+        ks, ts, rs, ps, hs, gs, acs, ws = (c.tolist() for c in cols)
+        ks = [int(k) for k in ks]
+        ws = [int(w) for w in ws]
+        self._f.write("".join(map(self._ROW.__mod__, zip(ks, ts, rs, ps, hs, gs, acs, ws))))
         self._f.flush()
 
     def close(self) -> None:

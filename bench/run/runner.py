@@ -27,10 +27,12 @@ from bench.run import wiring
 from bench.run.buses import unique_virtual_channel
 from bench.run.finalise import finalise
 from bench.run.lockstep import VirtualBusTransport, emulator_steps, run_lockstep
+from bench.run.memory import MemoryTransport
+from bench.run.monitor_block import BlockMonitor
 from bench.run.monitor import Monitor
 from bench.run.options import Progress, RunInterrupted, RunOptions, ShimFactory, end_samples, manifest_content
 from bench.run.processes import run_across_processes
-from bench.run.recorder import IN_PROCESS_CHANNEL, Manifest, Recorder, StopSignals, TruthWriter
+from bench.run.recorder import IN_PROCESS_CHANNEL, Manifest, NullRecorder, Recorder, StopSignals, TruthWriter
 from bench.run.result import RunResult
 
 __all__ = ["CHUNK_SAMPLES", "RunInterrupted", "RunOptions", "RunResult", "ShimFactory", "default_out_dir", "run"]
@@ -85,9 +87,11 @@ def _default_shim(cfg, contract, bus):
 
 
 def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> RunResult:
-    """Lock-step on the IMU time base over python-can's virtual bus (bench.run.lockstep): the
-    emulator's frames (faults applied) -> the DUT shim, which sends its INS frames on the same
-    bus; the recorder and the monitor observe every frame."""
+    """Lock-step on the IMU time base (bench.run.lockstep): the emulator's frames (faults applied)
+    -> the DUT shim, which sends its INS frames on the same bus; the recorder and the monitor
+    observe every frame. The bus: ``opts.transport`` "memory" (bench.run.memory: python-can's
+    virtual bus bit for bit without the bus, the frames encoded a chunk at a time, the monitor and
+    the recorder a block at a time) or "virtual" (python-can's virtual bus, frame by frame)."""
     import emulator
 
     rate = float(scenario.imu.rate_hz)
@@ -98,17 +102,34 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> RunResul
     manifest = Manifest(out / "manifest.json", manifest_content(scenario, contract, opts, "in-process"))
     faults = wiring.faults(scenario, contract, manifest)  # a bad [[faults]] table fails before any bus exists
     channel = unique_virtual_channel()
-    imu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True, receive_own_messages=True)
-    tx = emulator.Transmitter(imu_bus, contract, imu_cfg, faults=faults)
+    memory = opts.transport == "memory"
+    if memory:  # bench.run.memory: the virtual bus's frames, bit for bit, without the bus
+        imu_bus = None
+        transport = MemoryTransport(channel)
+        dut_bus = transport.bus
+    else:
+        imu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True, receive_own_messages=True)
+    tx = emulator.Transmitter(imu_bus, contract, imu_cfg, faults=faults, batch=memory)
+    if memory:
+        transport._sent = tx.count_sent
+    else:
+        transport = VirtualBusTransport(tx.send, dut_bus, purge=(imu_bus,))
     make_shim: ShimFactory = opts.shim_factory or _default_shim
     shim = make_shim(shim_cfg, contract, dut_bus) if opts.dut == "shim" else None
     truth = _TruthRing()
     timeline = Timeline()
-    monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
-    recorder = Recorder(out / opts.log_name, channel_aliases={channel: IN_PROCESS_CHANNEL})
+    if memory:  # a block of frames at a time: the same checks, the IMU frames column-wise
+        monitor = BlockMonitor(contract, rate, truth.at, on_row=timeline.add)
+    else:
+        monitor = Monitor(contract, rate, truth.at, on_row=timeline.add)
+    if opts.results_only:
+        recorder = NullRecorder()
+    else:
+        recorder = Recorder(out / opts.log_name, channel_aliases={channel: IN_PROCESS_CHANNEL})
     truth_writer = TruthWriter(out / "truth.csv")
     progress = Progress(opts.progress, n_total, scenario.name)
+    observers = (recorder.batched() if memory else recorder, monitor, progress)
 
     def on_chunk(chunk) -> None:
         truth.add(chunk)
@@ -119,15 +140,15 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> RunResul
     try:
         with StopSignals() as stop:
             stats = run_lockstep(emulator_steps(gen, tx, n_total, chunk_samples=CHUNK_SAMPLES, on_chunk=on_chunk),
-                                 VirtualBusTransport(tx.send, dut_bus, purge=(imu_bus,)), shim,
-                                 (recorder, monitor, progress), stop=lambda: stop.stopped)
+                                 transport, shim, observers, stop=lambda: stop.stopped)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
         progress.close()
         recorder.close()
         truth_writer.close()
-        imu_bus.shutdown()
+        if imu_bus is not None:
+            imu_bus.shutdown()
         dut_bus.shutdown()
     wall_s = time.perf_counter() - t_wall0
     monitor.flush()
@@ -137,6 +158,8 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> RunResul
              "imu_samples_expected": n_total, "t_expected_s": n_total / rate,
              "rx_dropped_frames": None,  # lock-step: nothing to be late, no queue
              **run_facts.not_measured()}
+    if opts.results_only:
+        extra["recording"] = False  # results only: no frames log, no plot (the monitor saw every frame)
     return finalise(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
 
 
