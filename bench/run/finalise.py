@@ -97,7 +97,7 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
         tolerance=tolerance, frames=frames, artifacts=_artifacts(out, opts), reasons=tuple(reasons), run=run_info,
         dut_counters=dut_counts, states=tuple(StateChange(ts, s) for ts, s in monitor.states_seen),
         judgement=judgement)
-    if opts.plot and len(t) and not (interrupted or signal_caught()):  # a signal: no slow plot, finish now
+    if opts.plot and not getattr(opts, "results_only", False) and len(t) and not (interrupted or signal_caught()):  # a signal: no slow plot, finish now
         plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
                  marks=oracle.paper_marks(scenario), result=result.to_json())  # after the verdict: in the title
     # commit order: result.json, then the manifest last (both atomic). A signal from here on is
@@ -111,6 +111,8 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
 
 
 def _artifacts(out: Path, opts: RunOptions) -> Artifacts:
-    return Artifacts(log=str(out / opts.log_name), timeline=str(out / "timeline.csv"), plot=str(out / "plot.png"),
+    lean = getattr(opts, "results_only", False)  # results only: no log, no plot (result.json's run.recording false)
+    return Artifacts(log=None if lean else str(out / opts.log_name), timeline=str(out / "timeline.csv"),
+                     plot=None if lean else str(out / "plot.png"),
                      manifest=str(out / "manifest.json"),
                      truth=str(out / "truth.csv") if (out / "truth.csv").exists() else None)

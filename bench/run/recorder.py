@@ -67,7 +67,7 @@ class CandumpWriter(can.CanutilsLogWriter):
                 if lines:
                     self.file.write("".join(lines))
                     lines.clear()
-                super().on_message_received(msg)
+                self._special(msg)
                 continue
             first = self.last_timestamp
             ts = msg.timestamp
@@ -103,9 +103,23 @@ class CandumpWriter(can.CanutilsLogWriter):
             return f"{self._channel_name(msg.channel)} {ident}##{flags:X}", eol
         return f"{self._channel_name(msg.channel)} {ident}#", eol
 
+    def _special(self, msg: can.Message) -> None:
+        """An error or remote frame: python-can's own line, its channel under its alias (as every
+        data frame's: a log of the in-process bus names vcan0, never the run's unique bus name)."""
+        try:
+            alias = self._channel_names.get(msg.channel) if msg.channel is not None else None
+        except TypeError:
+            alias = None
+        if alias is not None:
+            import copy
+
+            msg = copy.copy(msg)
+            msg.channel = alias
+        super().on_message_received(msg)
+
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame:
-            super().on_message_received(msg)
+            self._special(msg)
             return
         first = self.last_timestamp
         ts = msg.timestamp

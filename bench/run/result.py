@@ -50,9 +50,9 @@ class AttitudeError(Attitude):
 class Artifacts:
     """Where the run's files are (paths as strings, as in result.json); ``truth`` None if absent."""
 
-    log: str
+    log: str | None  # None: not recorded (a results-only run)
     timeline: str
-    plot: str
+    plot: str | None  # None: a results-only run
     manifest: str
     truth: str | None
 
