@@ -313,7 +313,7 @@ def field_values(spec: "MessageSpec", d: np.ndarray, name: str) -> np.ndarray:
     raw = np.zeros(len(d), dtype=np.uint64)
     for b, sh in _spans(s.start, s.length):
         col = d[:, b].astype(np.uint64)
-        raw |= (col << np.uint64(-sh)) if sh < 0 else (col >> np.uint64(sh))
+        raw |= (col << np.uint64(sh)) if sh >= 0 else (col >> np.uint64(-sh))
     raw &= np.uint64((1 << s.length) - 1)
     v = raw.astype(np.int64)
     if s.signed:

@@ -75,7 +75,8 @@ def run_task(task: dict) -> dict:
         from bench.scenario import scenario_from_dict
 
         scenario = scenario_from_dict(task["scenario"], name=task["name"])
-        opts = runner.RunOptions(out_dir=run_dir, plot=keep, progress=False, force=keep,
+        # a run that is not kept needs no log and no plot: results only (the verdict is the same)
+        opts = runner.RunOptions(out_dir=run_dir, plot=keep, progress=False, force=keep, results_only=not keep,
                                  extra_manifest={"campaign": task.get("campaign"), "run_key": task["key"]})
         out["result"] = compact(_result_dict(runner.run(scenario, opts)))
         out["ok"] = True

@@ -45,6 +45,9 @@ def add_arguments(p) -> None:
                    help="also write JUnit XML for CI: one testcase per check, failures with the numbers")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of IMU time (default: the scenario's end)")
     p.add_argument("--no-plot", action="store_true", help="do not write plot.png")
+    p.add_argument("--results-only", action="store_true",
+                   help="no frames log and no plot (campaigns): the monitor still checks every frame, the verdict "
+                        "is the same; result.json says run.recording false (in-process runs only)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no table: the verdict line only")
 
 
@@ -64,6 +67,8 @@ def run(args) -> int:
     bus = None
     if args.interface is not None and args.interface != "virtual" or args.channel is not None:
         bus = BusSpec.from_args(args)
+    if getattr(args, "results_only", False) and bus is not None:
+        raise InputError(f"--results-only is for in-process runs; this run is on {bus.describe()}, recorded")
     if bus is None:
         _say_configured_bus_unused(args)
     speed = args.speed if args.speed is not None else float(getattr(scenario.run, "speed", 1.0) or 1.0)
@@ -109,7 +114,10 @@ def _run_and_report(args, scenario, bus, speed) -> int:
     out = args.out or runner.default_out_dir(scenario.name)
     opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,
                              progress=(not args.quiet) and sys.stderr.isatty(), plot=not args.no_plot,
-                             duration_s=args.duration, force=args.force)
+                             duration_s=args.duration, force=args.force,
+                             # -i virtual: python-can's virtual bus; no -i: the in-memory transport (the same bytes)
+                             transport="virtual" if args.interface == "virtual" else "memory",
+                             results_only=bool(getattr(args, "results_only", False)))
     result = runner.run(scenario, opts).to_json()
     json_error = None
     if args.json:

@@ -20,7 +20,7 @@ import can
 import numpy as np
 
 import dbc
-from bench.errors import BenchError
+from bench.errors import BenchError, InputError
 from bench.report.artifacts import Timeline
 from bench.run import facts as run_facts
 from bench.run import wiring
@@ -38,6 +38,7 @@ from bench.run.result import RunResult
 __all__ = ["CHUNK_SAMPLES", "RunInterrupted", "RunOptions", "RunResult", "ShimFactory", "default_out_dir", "run"]
 
 CHUNK_SAMPLES = 4096
+TRANSPORTS = ("memory", "virtual")  # in process: bench.run.memory, or python-can's virtual bus
 
 
 def default_out_dir(name: str, root: Path = Path("runs")) -> Path:
@@ -57,6 +58,8 @@ def run(scenario, opts: RunOptions) -> RunResult:
     from bench.store.rundir import claim, mark_failed
     from bench.sigguard import GUARD
 
+    if opts.bus is None and opts.transport not in TRANSPORTS:
+        raise InputError(f"transport must be one of {', '.join(map(repr, TRANSPORTS))}, got {opts.transport!r}")
     contract = dbc.load(scenario.imu.layout)
     with GUARD.deferred():
         rd = claim(Path(opts.out_dir), force=opts.force)

@@ -123,3 +123,28 @@ def test_results_only_same_verdict_without_recording(tmp_path):
     for key in ("imu_sent", "ins_received", "crc_errors", "counter_errors", "bench_imu_frames"):
         assert lean["frames"][key] == full["frames"][key], key
     assert (tmp_path / "lean" / "timeline.csv").read_bytes() == (tmp_path / "full" / "timeline.csv").read_bytes()
+
+
+def test_an_unknown_transport_is_one_line(tmp_path):
+    from bench.errors import InputError
+
+    with pytest.raises(InputError, match="transport must be one of 'memory', 'virtual', got 'bogus'"):
+        runner.run(load_scenario("paper-fig6-8"), runner.RunOptions(out_dir=tmp_path / "r", transport="bogus"))
+
+
+def test_cli_results_only_and_virtual(tmp_path):
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("imu-bench")
+    for flags, name in ((["--results-only"], "lean"), (["-i", "virtual", "--no-plot"], "virt")):
+        p = subprocess.run([str(exe), "run", "paper-fig6-8", "--duration", "1", "-q", "--out", str(tmp_path / name),
+                            *flags], capture_output=True, text=True, timeout=120)
+        assert p.returncode in (0, 1, 3), p.stderr
+    lean = json.loads((tmp_path / "lean" / "result.json").read_text())
+    assert lean["run"]["recording"] is False and not (tmp_path / "lean" / "frames.log").exists()
+    man = json.loads((tmp_path / "virt" / "manifest.json").read_text())
+    assert man["interface"].startswith("virtual") and (tmp_path / "virt" / "frames.log").exists()
+    p = subprocess.run([str(exe), "run", "paper-fig6-8", "--results-only", "-i", "socketcan", "-c", "vcan9"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--results-only" in p.stderr, p.stderr
