@@ -1,9 +1,10 @@
 """Cases 1-3 of ``imu-bench perf`` and the emulator's own benchmark: how fast frames go, in one process.
 
 1. end to end: the paper's scenario (300 s) at 100 and 400 Hz, both layouts, recording on;
-   real-time factor of the runner's loop against the raw baseline: *the run's own frames*, read
-   back from its recording, encoded with cantools (``Message.encode``) and passed through
-   python-can's virtual bus (``send`` + ``recv``), nothing else;
+   real-time factor of the runner's loop (the in-memory transport) against the raw baseline:
+   *the run's own frames*, read back from its recording, encoded with cantools
+   (``Message.encode``) and passed through python-can's virtual bus (``send`` + ``recv``),
+   nothing else; for 100 Hz classic also results only and over python-can's virtual bus;
 2. the codec: frames/s of encode-with-E2E and of decode-and-check against plain cantools
    ``Message.encode`` and ``Message.decode`` of the same messages;
 3. the DUT shim: microseconds per IMU sample against the codec's check of the same frames
@@ -23,8 +24,9 @@ import can
 import dbc
 from bench.perf.rows import LOWER, best_wall_s, imu_signals, row, virtual_channel
 
-E2E_TARGET_RTF = 100.0
-E2E_TARGET_RATIO = 0.5
+E2E_TARGET_RTF = 250.0  # issue 19: the paper's scenario, 100 Hz classic, recording on
+E2E_TARGET_RATIO = 2.0  # ... and at least twice the same-run raw baseline
+E2E_TARGET_LEAN_RTF = 500.0  # ... results only (no recording, no plot), for campaigns
 
 
 def raw_baseline_wall_s(contract: dbc.Contract, log_path: Path, batch: int = 4096) -> tuple[float, int]:
@@ -71,8 +73,33 @@ def raw_baseline_wall_s(contract: dbc.Contract, log_path: Path, batch: int = 409
     return timed, n
 
 
-def end_to_end_rows(quick: bool) -> list[dict]:
+def _e2e_run(s, **opts) -> tuple[dict, float]:
+    """One in-process run of ``s`` in a temporary directory: (result.json, whole wall time)."""
     from bench.run import runner
+
+    with tempfile.TemporaryDirectory(prefix="imu-bench-perf-") as d:
+        t0 = time.perf_counter()
+        res = runner.run(s, runner.RunOptions(out_dir=Path(d), **opts)).to_json()
+        whole_s = time.perf_counter() - t0
+        base = None
+        if res["artifacts"]["log"] is not None and Path(res["artifacts"]["log"]).exists():
+            contract = dbc.load(s.imu.layout)
+            base = raw_baseline_wall_s(contract, Path(res["artifacts"]["log"]))
+        return res, whole_s, base
+
+
+def _us_per_sample(res: dict) -> float:
+    return res["run"]["wall_s"] / res["frames"]["imu_samples_expected"] * 1e6
+
+
+def end_to_end_rows(quick: bool) -> list[dict]:
+    """Case 1: the lock-step loop (the in-memory transport, the default) on the paper's scenario.
+
+    For each combination a run with recording (and plot), against the raw baseline of its own
+    frames; for the headline (100 Hz classic) also the results-only run (no recording, no plot)
+    and the same run over python-can's virtual bus (``-i virtual``), and a run without the DUT,
+    which says how much of the loop is the DUT's own work (the reason given when a target is missed).
+    """
     from bench.scenario import load_scenario, override
 
     combos = [(100, "classic")] if quick else [(100, "classic"), (400, "classic"), (100, "fd"), (400, "fd")]
@@ -80,28 +107,52 @@ def end_to_end_rows(quick: bool) -> list[dict]:
     rows = []
     for rate, layout in combos:
         s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": layout})
-        contract = dbc.load(layout)
-        with tempfile.TemporaryDirectory(prefix="imu-bench-perf-") as d:
-            t0 = time.perf_counter()
-            res = runner.run(s, runner.RunOptions(out_dir=Path(d), plot=True, duration_s=duration)).to_json()
-            whole_s = time.perf_counter() - t0
-            sim_s = res["run"]["wall_s"] * res["run"]["realtime_factor"]
-            base_s, n_frames = raw_baseline_wall_s(contract, Path(res["artifacts"]["log"]))
+        res, whole_s, (base_s, n_frames) = _e2e_run(s, plot=True, duration_s=duration)
         if n_frames != res["frames"]["recorded"]:  # the baseline must move exactly the run's frames
             raise RuntimeError(f"raw baseline replayed {n_frames} of the run's {res['frames']['recorded']} frames")
+        sim_s = res["run"]["wall_s"] * res["run"]["realtime_factor"]
         rtf = res["run"]["realtime_factor"]
         base_rtf = sim_s / base_s
         headline = (rate, layout) == (100, "classic")
-        met = None
-        if headline and not quick:
-            met = rtf >= E2E_TARGET_RTF and rtf / base_rtf >= E2E_TARGET_RATIO
+        judged = headline and not quick
         fr = res["frames"]
-        rows.append(row(
-            "1 end to end", f"paper scenario {sim_s:.0f} s, {rate} Hz, {layout}, recording", rtf, "x real time",
-            "the run's own frames: cantools encode + python-can virtual send + recv", base_rtf,
-            target=f">= {E2E_TARGET_RTF:.0f} x, ratio >= {E2E_TARGET_RATIO}" if headline else "", met=met,
-            note=(f"{n_frames} frames ({fr['imu_sent']} IMU, {fr['ins_received']} INS), verdict {res['verdict']}; "
-                  f"the whole run with oracle, timeline.csv, result.json and plot.png: {sim_s / whole_s:.1f} x")))
+        what = f"paper scenario {sim_s:.0f} s, {rate} Hz, {layout}"
+        base_what = "the run's own frames: cantools encode + python-can virtual send + recv"
+        note = (f"{n_frames} frames ({fr['imu_sent']} IMU, {fr['ins_received']} INS), verdict {res['verdict']}; "
+                f"the whole run with oracle, timeline.csv, result.json and plot.png: {sim_s / whole_s:.1f} x")
+        if not headline:
+            rows.append(row("1 end to end", f"{what}, recording", rtf, "x real time", base_what, base_rtf, note=note))
+            continue
+        # the headline's reason, met or missed: where the loop's time goes (a run without the DUT)
+        bare, _w, _b = _e2e_run(s, plot=False, duration_s=duration, dut="external", results_only=True)
+        lean, lean_whole_s, _b = _e2e_run(s, plot=False, duration_s=duration, results_only=True)
+        virt, _w, _b = _e2e_run(s, plot=False, duration_s=duration, transport="virtual")
+        loop_us, bare_us = _us_per_sample(res), _us_per_sample(bare)
+        lean_us = _us_per_sample(lean)
+        dut_us = max(0.0, lean_us - bare_us)
+        where = (f"loop {loop_us:.1f} us/sample: the DUT shim's receive + tick about {dut_us:.1f} us "
+                 f"(a results-only run without the DUT: {bare_us:.1f} us, {bare['run']['realtime_factor']:.0f} x), "
+                 f"recording about {max(0.0, loop_us - lean_us):.1f} us")
+        met = None
+        if judged:
+            met = rtf >= E2E_TARGET_RTF and rtf / base_rtf >= E2E_TARGET_RATIO
+        reason = "" if met is None else ("met; " if met else "missed: ") + where
+        rows.append(row("1 end to end", f"{what}, recording", rtf, "x real time", base_what, base_rtf,
+                        target=f">= {E2E_TARGET_RTF:.0f} x, ratio >= {E2E_TARGET_RATIO:g}", met=met,
+                        note=f"{reason}; {note}" if reason else note))
+        lean_rtf = lean["run"]["realtime_factor"]
+        lean_met = lean_rtf >= E2E_TARGET_LEAN_RTF if judged else None
+        lean_reason = "" if lean_met is None else ("met; " if lean_met else "missed: ") + (
+            f"loop {lean_us:.1f} us/sample, the DUT shim about {dut_us:.1f} us of it")
+        rows.append(row("1 end to end", f"{what}, results only (no recording, no plot)", lean_rtf, "x real time",
+                        base_what + " (of the recorded run)", base_rtf,
+                        target=f">= {E2E_TARGET_LEAN_RTF:.0f} x", met=lean_met,
+                        note=(f"{lean_reason}; " if lean_reason else "") + f"verdict {lean['verdict']} "
+                             f"(recorded run: {res['verdict']}); whole run {sim_s / lean_whole_s:.1f} x"))
+        rows.append(row("1 end to end", f"{what}, recording, over python-can's virtual bus (-i virtual)",
+                        virt["run"]["realtime_factor"], "x real time", "the same run over the in-memory transport",
+                        rtf, note="the bytes are the same (tests/bench/test_memory_transport.py); the bus deep-copies "
+                                  "every frame for every receiver and the monitor and recorder go frame by frame"))
     return rows
 
 

@@ -253,6 +253,24 @@ def test_candump_writer_writes_what_python_can_writes(frames):
     assert ours.getvalue() == theirs.getvalue()
 
 
+@settings(max_examples=200, deadline=None)
+@given(frames=st.lists(_frames, min_size=1, max_size=40), split=st.integers(0, 40), share=st.booleans())
+def test_candump_writer_in_blocks_writes_what_python_can_writes(frames, split, share):
+    # write_frames (the in-memory run's recorder, a step's frames at once, a sample's timestamp
+    # formatted once) against python-can's writer; ``share``: consecutive frames share timestamps
+    if share:
+        for a, b in zip(frames, frames[1:]):
+            if b.timestamp != a.timestamp and hash(b.timestamp) % 2:
+                b.timestamp = a.timestamp
+    ours, theirs = io.StringIO(), io.StringIO()
+    w_ours, w_theirs = CandumpWriter(ours), can.CanutilsLogWriter(theirs)
+    w_ours.write_frames(frames[:split])
+    w_ours.write_frames(frames[split:])
+    for f in frames:
+        w_theirs.on_message_received(f)
+    assert ours.getvalue() == theirs.getvalue()
+
+
 def test_candump_writer_log_rereads_with_python_can(tmp_path):
     enc = dbc.load("fd").encoder()
     sent = [enc.encode("IMU_SAMPLE", perf.imu_signals(k), timestamp=k * 0.0025, channel="vcan0") for k in range(50)]
@@ -305,3 +323,34 @@ def test_frame_payload_copies_are_independent_and_pickle_plainly():
     p = pickle.loads(pickle.dumps(f.data))
     assert type(p) is bytearray and p == f.data
     assert b"dbc.codec" not in pickle.dumps(f.data)
+
+
+# ------------------------------------------------------------------------------- truth writer fast path
+def test_truth_writer_writes_what_csv_writer_writes(tmp_path):
+    # the rows as one %-format per row against csv.writer of the f-strings it replaced
+    import csv
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from bench.run.recorder import TruthWriter
+
+    rng = np.random.default_rng(5)
+    n = 500
+    x = rng.normal(0.0, 10.0, size=(5, n)) * 10.0 ** rng.integers(-15, 8, size=(5, n))
+    x[:, :6] = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e300])[None, :]
+    chunk = SimpleNamespace(k=np.arange(1, n + 1, dtype=np.int64), t_s=np.arange(1, n + 1) / 400.0,
+                            truth_roll_rad=x[0], truth_pitch_rad=x[1], truth_heading_rad=x[2],
+                            gyro_temp_degC=x[3], accel_temp_degC=x[4], warming_up=rng.random(n) < 0.5)
+    for every in (1, 7):
+        w = TruthWriter(tmp_path / f"t{every}.csv", every=every)
+        w.write_chunk(chunk)
+        w.close()
+        ref = io.StringIO(newline="")
+        cw = csv.writer(ref)
+        cw.writerow(TruthWriter.COLUMNS)
+        sl = slice(None, None, every)
+        cw.writerows((int(k), f"{t:.6f}", f"{r:.12g}", f"{p:.12g}", f"{h:.12g}", f"{g:.4f}", f"{a:.4f}", int(wu))
+                     for k, t, r, p, h, g, a, wu in zip(chunk.k[sl], chunk.t_s[sl], x[0][sl], x[1][sl], x[2][sl],
+                                                        x[3][sl], x[4][sl], chunk.warming_up[sl]))
+        assert (tmp_path / f"t{every}.csv").read_bytes() == ref.getvalue().encode()
