@@ -23,7 +23,8 @@ receive time as it arrives: it is not offered here.
 
 from __future__ import annotations
 
-from operator import attrgetter
+from collections import defaultdict
+from operator import attrgetter, itemgetter
 from typing import Sequence
 
 import numpy as np
@@ -46,8 +47,9 @@ class BlockMonitor(Monitor):
         self.on_frames = self._block.extend  # a lock-step observer: the frames of one step
         # well-formed IMU frames by their head (id, extended, error, remote, fd) -> message index
         self._imu = [m for m in contract.messages if self._kind[m.name] in (_IMU_SAMPLE, _IMU_OTHER)]
-        self._head_of = {(m.frame_id, bool(m.is_extended_id), False, False, bool(m.is_fd)): j
-                         for j, m in enumerate(self._imu)}
+        # (any other head: -1, remembered; heads are few: IDs and flags, never payloads)
+        self._head_of: defaultdict = defaultdict(lambda: -1, {
+            (m.frame_id, bool(m.is_extended_id), False, False, bool(m.is_fd)): j for j, m in enumerate(self._imu)})
         self._imu_last: dict[str, int | None] = {m.name: None for m in self._imu}  # the receiver's counter state
 
     def on_block_end(self, step=None) -> None:
@@ -68,18 +70,17 @@ class BlockMonitor(Monitor):
 
     def _judge(self, frames: Sequence) -> None:
         imu = self._imu
-        groups: list[list[int]] = [[] for _ in imu]
-        rest: list[int] = []
-        for p, j in enumerate(map(self._head_of.get, map(_HEAD, frames))):
-            (rest if j is None else groups[j]).append(p)
+        which = np.fromiter(map(self._head_of.__getitem__, map(_HEAD, frames)), dtype=np.int64, count=len(frames))
+        rest: list[int] = np.flatnonzero(which < 0).tolist()
         counts = self.counts
         sc_pos, sc_val = [], []
-        for j, idx in enumerate(groups):
+        for j in range(len(imu)):
+            idx = np.flatnonzero(which == j).tolist()
             if not idx:
                 continue
             spec = imu[j]
             n_len = spec.length
-            datas = list(map(_DATA, [frames[p] for p in idx]))
+            datas = list(map(_DATA, itemgetter(*idx)(frames))) if len(idx) > 1 else [frames[idx[0]].data]
             if not all(d is not None and len(d) == n_len for d in datas):
                 # a wrong length: the checker judges it without its counter state, frame by frame
                 bad = [q for q, d in enumerate(datas) if d is None or len(d) != n_len]
