@@ -231,7 +231,7 @@ class Transmitter:
 
         enc = self.encoder
         enc.settle()
-        k, t, *_ = self._rows(chunk)
+        k, t = chunk.k.tolist(), chunk.t_s.tolist()  # the per-frame path's Python numbers
         n = len(k)
         g = chunk.gyro_counts % COUNTER_MODULUS
         a = chunk.accel_counts % COUNTER_MODULUS

@@ -254,10 +254,11 @@ def emulator_steps(generator, transmitter, n_samples: int, *, chunk_samples: int
         if on_chunk is not None:
             on_chunk(chunk)
         n = len(chunk.k)
-        t_s, ks = chunk.t_s, chunk.k
+        t_s, ks = chunk.t_s.tolist(), chunk.k.tolist()  # Python numbers, as int() and float() gave
         frames_for = transmitter.frames_for_sample
+        last = n - 1
         for i in range(n):
-            yield Step(int(ks[i]), float(t_s[i]), frames_for(chunk, i), i == n - 1)
+            yield Step(ks[i], t_s[i], frames_for(chunk, i), i == last)
         done += n
 
 

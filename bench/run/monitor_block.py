@@ -81,7 +81,11 @@ class BlockMonitor(Monitor):
             spec = imu[j]
             n_len = spec.length
             datas = list(map(_DATA, itemgetter(*idx)(frames))) if len(idx) > 1 else [frames[idx[0]].data]
-            if not all(d is not None and len(d) == n_len for d in datas):
+            try:
+                same = set(map(len, datas)) == {n_len}
+            except TypeError:  # a frame without data
+                same = False
+            if not same:
                 # a wrong length: the checker judges it without its counter state, frame by frame
                 bad = [q for q, d in enumerate(datas) if d is None or len(d) != n_len]
                 rest.extend(idx[q] for q in bad)

@@ -15,6 +15,7 @@ import platform
 import signal
 import sys
 from importlib import metadata
+from operator import attrgetter
 from pathlib import Path
 
 import can
@@ -22,6 +23,11 @@ import can.util
 
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")  # .mf4: the optional extra [mf4] (asammdf)
 MF4_EXTRA = "pip install imu-can-bench[mf4]"
+
+
+# what a data frame's line depends on, besides its timestamp and data (error and remote frames: python-can's line)
+_HEAD_KEY = attrgetter("arbitration_id", "is_extended_id", "is_rx", "is_fd", "bitrate_switch", "error_state_indicator",
+                       "channel", "is_error_frame", "is_remote_frame")
 
 
 class CandumpWriter(can.CanutilsLogWriter):
@@ -62,36 +68,32 @@ class CandumpWriter(can.CanutilsLogWriter):
         lines = []
         add = lines.append
         heads = self._heads
+        last_ts, tss = self._last_ts
+        first = self.last_timestamp
         for msg in frames:
-            if msg.is_error_frame or msg.is_remote_frame:
+            try:
+                ht = heads.get(_HEAD_KEY(msg), 0)
+            except TypeError:  # an unhashable channel: resolved every time
+                ht = None if msg.is_error_frame or msg.is_remote_frame else self._head_tail(msg)
+            if ht == 0:
+                key = _HEAD_KEY(msg)
+                ht = heads[key] = None if msg.is_error_frame or msg.is_remote_frame else self._head_tail(msg)
+            if ht is None:  # an error or remote frame: python-can's own line
                 if lines:
                     self.file.write("".join(lines))
                     lines.clear()
                 self._special(msg)
+                first = self.last_timestamp
                 continue
-            first = self.last_timestamp
             ts = msg.timestamp
             if first is None:
                 first = self.last_timestamp = ts or 0.0
             if ts is None or ts < first:
                 ts = first
-            last = self._last_ts
-            if ts == last[0] and type(ts) is type(last[0]):
-                tss = last[1]
-            else:
-                tss = f"({ts:f}) "
-                self._last_ts = (ts, tss)
-            try:
-                key = (msg.arbitration_id, msg.is_extended_id, msg.is_rx, msg.is_fd, msg.bitrate_switch,
-                       msg.error_state_indicator, msg.channel)
-                ht = heads.get(key)
-            except TypeError:  # an unhashable channel
-                key, ht = None, None
-            if ht is None:
-                ht = self._head_tail(msg)
-                if key is not None:
-                    heads[key] = ht
+            if ts != last_ts or type(ts) is not type(last_ts):
+                last_ts, tss = ts, f"({ts:f}) "
             add(f"{tss}{ht[0]}{msg.data.hex().upper()}{ht[1]}")
+        self._last_ts = (last_ts, tss)
         if lines:
             self.file.write("".join(lines))
 
@@ -384,6 +386,12 @@ class StopSignals:
     @property
     def stopped(self) -> bool:
         return self.signal_name is not None
+
+    def check(self) -> bool:
+        """:attr:`stopped`, as a plain call (the loop asks before every step)."""
+        if self._deferred is not None:
+            return self._guard.caught is not None
+        return self._own is not None
 
     def __exit__(self, *exc):
         if self._deferred is not None:

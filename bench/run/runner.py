@@ -143,7 +143,7 @@ def _run_in_process(scenario, contract, out: Path, opts: RunOptions) -> RunResul
     try:
         with StopSignals() as stop:
             stats = run_lockstep(emulator_steps(gen, tx, n_total, chunk_samples=CHUNK_SAMPLES, on_chunk=on_chunk),
-                                 transport, shim, observers, stop=lambda: stop.stopped)
+                                 transport, shim, observers, stop=stop.check)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
