@@ -136,3 +136,56 @@ def test_the_loop_replays_a_recording_into_a_dut_exactly_as_replay_does(tmp_path
     assert len(old) > 300
     assert [(f.arbitration_id, bytes(f.data), f.timestamp) for f in got.frames] == \
            [(f.arbitration_id, bytes(f.data), f.timestamp) for f in old]
+
+
+class ChattyDut(FakeDut):
+    """Also sends on its bus outside its tick (after every third frame it receives): the frames wait
+    on the bus's one queue and come out ahead of the next ones."""
+
+    def on_frame(self, frame, now_s):
+        super().on_frame(frame, now_s)
+        if frame.arbitration_id % 3 == 0:
+            self.bus.send(msg(0x600 + frame.arbitration_id, now_s))
+
+
+class Frames:
+    """A frame observer keeping what it saw (as python-can delivered it), one at a time or a batch."""
+
+    def __init__(self, batched: bool):
+        self.seen = []
+        if batched:
+            self.on_frames = lambda fs: self.seen.extend(fs)
+
+    def on_frame(self, frame):
+        self.seen.append(frame)
+
+
+def _wire(f):
+    return (f.arbitration_id, bytes(f.data), f.timestamp, f.channel, f.is_rx, f.is_extended_id, f.dlc)
+
+
+def test_memory_transport_delivers_what_the_virtual_bus_delivers():
+    from bench.run.memory import MemoryTransport
+
+    def steps():
+        return [Step(k, k * DT, [msg(10 * k + j, k * DT) for j in range(4)], k % 3 == 0) for k in range(1, 10)]
+
+    ch = unique_virtual_channel("lockstep-eq")
+    tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    rx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True, receive_own_messages=True)
+    try:
+        dut_v, seen_v = ChattyDut(bus=rx), Frames(batched=False)
+        stats_v = run_lockstep(steps(), VirtualBusTransport(lambda fs: [tx.send(f) for f in fs], rx, purge=(tx,)),
+                               dut_v, (seen_v,))
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    for batched in (False, True):
+        counted = []
+        mem = MemoryTransport(ch, sent=lambda fs: counted.append(len(fs)))
+        dut_m, seen_m = ChattyDut(bus=mem.bus), Frames(batched=batched)
+        stats_m = run_lockstep(steps(), mem, dut_m, (seen_m,))
+        mem.close()
+        assert [_wire(f) for f in seen_m.seen] == [_wire(f) for f in seen_v.seen]
+        assert dut_m.calls == dut_v.calls and stats_m == stats_v and sum(counted) == 36
+    assert any(f.arbitration_id >= 0x600 for f in seen_v.seen)  # the chatty frames were there to be ordered
