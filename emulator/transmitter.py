@@ -6,7 +6,10 @@ by signal name, with E2E counters and CRCs filled by the dbc codec, so it works 
 layout. Two ways to drive it:
 
 - lock-step (simulated time, the bench's in-process runner): ``frames_for_sample(chunk, i)``
-  or ``iter_frames(chunk)``, then ``send(frames)``; as fast as the consumer goes;
+  or ``iter_frames(chunk)``, then ``send(frames)`` (or ``count_sent(frames)`` for a transport
+  that cannot refuse a frame); as fast as the consumer goes. With ``batch=True`` a chunk's
+  frames are encoded at once (:mod:`dbc.batch`, the same bytes as frame by frame) and the
+  faults still see each sample's frames;
 - paced: ``run_paced(generator, duration_s, speed)`` on absolute deadlines of a monotonic
   clock (``due = start + n * period``: a late sample never delays the next deadline, so the
   rate never drifts); it measures lateness (p50/p99/max). A late sample is sent late, never

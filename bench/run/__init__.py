@@ -1,7 +1,7 @@
-"""One run: the lock-step frame loop (lockstep), the run in process (runner) and across processes
-(processes), what both share (options, finalise, result: the typed RunResult), wiring a scenario
-to the emulator and the DUT, buses, the recorder and the monitor, and the facts a run knows about
-itself.
+"""One run: the lock-step frame loop (lockstep) and its in-memory transport (memory), the run in
+process (runner) and across processes (processes), what both share (options, finalise, result: the typed RunResult), wiring a scenario
+to the emulator and the DUT, buses, the recorder and the monitor (and its block-at-a-time form,
+monitor_block), and the facts a run knows about itself.
 
 ``bench.run`` is also the library's ``run``: ``bench.run(scenario, opts)`` is
 ``bench.run.runner.run(scenario, opts)`` (the package is callable, so the name means the same

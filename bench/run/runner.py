@@ -1,9 +1,11 @@
 """The one place that runs a scenario: emulator -> frames -> DUT shim -> INS frames -> bench.
 
 Two modes, same outputs (frames log, truth.csv, manifest.json, timeline.csv, result.json,
-plot.png):
-- in one process over python-can's ``virtual`` interface, lock-step on the IMU time base:
-  deterministic and as fast as possible (the default);
+plot.png; a results-only run, for campaigns, writes no frames log and no plot):
+- in one process, lock-step on the IMU time base: deterministic and as fast as possible (the
+  default), over the in-memory transport (bench.run.memory: python-can's virtual bus bit for bit,
+  without the bus) or, with ``transport="virtual"`` (``-i virtual``), over python-can's
+  ``virtual`` interface;
 - across processes on any python-can interface (``-i socketcan -c vcan0``): the emulator and
   the DUT shim run as separate OS processes paced at ``speed`` x real time, the bench records
   the bus and judges. ``dut="external"`` leaves the DUT out, for a real INS computer.
@@ -58,6 +60,8 @@ def run(scenario, opts: RunOptions) -> RunResult:
     from bench.store.rundir import claim, mark_failed
     from bench.sigguard import GUARD
 
+    if opts.bus is not None and opts.results_only:
+        raise InputError(f"results_only is for in-process runs; this run is on {opts.bus.describe()}, recorded")
     if opts.bus is None and opts.transport not in TRANSPORTS:
         raise InputError(f"transport must be one of {', '.join(map(repr, TRANSPORTS))}, got {opts.transport!r}")
     contract = dbc.load(scenario.imu.layout)
