@@ -130,7 +130,8 @@ def end_to_end_rows(quick: bool) -> list[dict]:
         loop_us, bare_us = _us_per_sample(res), _us_per_sample(bare)
         lean_us = _us_per_sample(lean)
         dut_us = max(0.0, lean_us - bare_us)
-        where = (f"loop {loop_us:.1f} us/sample: the DUT shim's receive + tick about {dut_us:.1f} us "
+        where = (f"loop {loop_us:.1f} us/sample: the DUT shim (its receive and tick, and the monitor's checks of "
+                 f"its INS frames) about {dut_us:.1f} us "
                  f"(a results-only run without the DUT: {bare_us:.1f} us, {bare['run']['realtime_factor']:.0f} x), "
                  f"recording about {max(0.0, loop_us - lean_us):.1f} us")
         met = None
