@@ -132,6 +132,7 @@ def test_an_unknown_transport_is_one_line(tmp_path):
         runner.run(load_scenario("paper-fig6-8"), runner.RunOptions(out_dir=tmp_path / "r", transport="bogus"))
 
 
+@pytest.mark.slow  # three imu-bench processes
 def test_cli_results_only_and_virtual(tmp_path):
     import subprocess
     import sys
