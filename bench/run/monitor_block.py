@@ -17,6 +17,9 @@ included, and tests/bench/test_monitor_block.py over hand-made frames).
   its place, with the newest IMU sample index as it stood at that frame (an INS record's
   ``SampleCounter`` is unwrapped against it).
 
+A frame's ID type and flags are matched by equality with python-can's bools (0, 1 and numpy's bools
+are equal to them); a DUT that put some other truthy object there would be judged frame by frame.
+
 The output-lag measurement (``measure_output_lag``, across processes) needs every IMU frame's
 receive time as it arrives: it is not offered here.
 """
