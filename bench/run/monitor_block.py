@@ -18,7 +18,8 @@ included, and tests/bench/test_monitor_block.py over hand-made frames).
   ``SampleCounter`` is unwrapped against it).
 
 A frame's ID type and flags are matched by equality with python-can's bools (0, 1 and numpy's bools
-are equal to them); a DUT that put some other truthy object there would be judged frame by frame.
+are equal to them); an IMU frame with some other truthy object there would be judged frame by frame
+against the checker's own counter state, not this one's: the one case not exactly Monitor's.
 
 The output-lag measurement (``measure_output_lag``, across processes) needs every IMU frame's
 receive time as it arrives: it is not offered here.
