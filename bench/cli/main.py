@@ -33,17 +33,33 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser. Given the command line ``argv``, only the sub-command it names gets its
+    arguments (the others are listed by NAME and HELP only), so ``imu-bench --help`` and
+    ``imu-bench oracle ...`` never build, say, python-can's bus flags; without ``argv``, every one."""
     parser = program.Parser(prog="imu-bench", description="INS self-alignment test bench over CAN")
     program.add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=program.Parser)
     sub.required = True
+    chosen = None if argv is None else _command_of(argv)
     for modname in COMMAND_MODULES:
-        mod = importlib.import_module(modname)
+        mod = importlib.import_module(modname)  # light: NAME, HELP; heavy imports live in add_arguments / run
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if argv is None or mod.NAME == chosen:
+            mod.add_arguments(p)
         p.set_defaults(_run=mod.run, _flags=getattr(mod, "FLAGS", {}))
     return parser
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word that is not one of the top-level options
+    (-h, --help, --version: none takes a value); None if it names none."""
+    for i, word in enumerate(argv):
+        if word == "--":
+            return argv[i + 1] if i + 1 < len(argv) else None
+        if not word.startswith("-") or word == "-":
+            return word
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,8 +99,8 @@ def _main(argv: list[str] | None) -> int:
     import dbc
 
     program.silence_can_logger()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(words).parse_args(words)
     try:
         status = int(args._run(args) or 0)
         flush_stdout()  # stdout on a full disk or /dev/full: an error now, not a traceback at exit

@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import os
 from dataclasses import dataclass, field
-
-import can
+from typing import TYPE_CHECKING
 
 from dbc import program
 from bench.errors import BusError, InputError
+
+if TYPE_CHECKING:  # python-can is imported where a bus is resolved or opened: the parsers stay light
+    import can
 
 
 def add_bus_arguments(p: argparse.ArgumentParser, *, default_interface: str | None = None) -> None:
@@ -52,6 +54,8 @@ class BusSpec:
         """Fill interface and channel from python-can's configuration where omitted."""
         if self.interface and self.channel is not None:
             return self
+        import can
+
         try:
             cfg = can.util.load_config(config={k: v for k, v in (("interface", self.interface), ("channel", self.channel)) if v})
         except (can.CanInterfaceNotImplementedError, ValueError, KeyError) as err:
