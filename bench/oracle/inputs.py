@@ -149,9 +149,9 @@ def inputs_of(s: Scenario, *, t_shift: float = 0.0) -> Inputs:
 def diag_cycle_s(s: Scenario) -> float:
     """The cycle time of the DUT's diagnostic output (control rates) in the scenario's contract."""
     try:
-        import dbc
+        from dbc.cycles import stream_cycles_ms  # the DBC's numbers without cantools
 
-        return dbc.load(s.imu.layout).stream_messages("ins_diag")[0].cycle_time_ms / 1000.0
+        return stream_cycles_ms(s.imu.layout)["ins_diag"][0] / 1000.0
     except Exception:  # a contract without the stream: the shipped cycle (docs/architecture.md)
         return 0.1
 

@@ -36,9 +36,9 @@ def thermal_model(c) -> dict[str, np.ndarray]:
     rate_max = 0.0 if temp is None else abs(temp.accel_stable_degC - temp.ambient_degC) / temp.accel_tau_s
     t_status = 0.1
     try:
-        import dbc
+        from dbc.cycles import stream_cycles_ms  # the DBC's numbers without cantools
 
-        t_status = dbc.load(s.imu.layout).stream_messages("imu_status")[0].cycle_time_ms / 1000.0
+        t_status = stream_cycles_ms(s.imu.layout)["imu_status"][0] / 1000.0
     except Exception:  # pragma: no cover - the shipped contracts have the stream
         pass
     coef = np.abs(np.asarray(th.coefficient_ug_per_degC, float) * th.coefficient_scale) * UG

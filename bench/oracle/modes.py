@@ -39,9 +39,9 @@ def uses_loop_model(s) -> bool:
 
 def _status_period_samples(s) -> int:
     try:
-        import dbc
+        from dbc.cycles import stream_cycles_ms  # the DBC's numbers without cantools
 
-        ms = dbc.load(s.imu.layout).stream_messages("imu_status")[0].cycle_time_ms
+        ms = stream_cycles_ms(s.imu.layout)["imu_status"][0]
     except Exception:  # pragma: no cover - the shipped contracts have the stream
         ms = 100.0
     return max(1, round(ms / 1000.0 * s.imu.rate_hz))

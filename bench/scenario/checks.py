@@ -79,9 +79,9 @@ def check_name(name: str, from_stem: bool = False) -> str:
 
 
 def status_cycle_ms(layout: str) -> float:
-    import dbc
+    from dbc.cycles import stream_cycles_ms  # the DBC's numbers without cantools (dbc.load on an unknown layout)
 
-    return float(dbc.load(layout).stream_messages("imu_status")[0].cycle_time_ms)
+    return float(stream_cycles_ms(layout)["imu_status"][0])
 
 
 def rate_ok(rate_hz: float, cycle_ms: float) -> bool:
