@@ -54,19 +54,19 @@ def run(args) -> int:
     t = np.array(times, float)
     p = oracle.predict(s, t)
     tol = oracle.tolerance(s, t)
-    mde = oracle.minimum_detectable(s, t, tol.confidence_sigma)
-    eff = oracle.effect(s, t)
+    mde = oracle.minimum_detectable(s, t, tol.confidence_sigma, pred=p, tol=tol)  # the same numbers, not computed again
+    eff = oracle.effect(s, t, pred=p)
     # the scenario as loaded: does its band swallow its own effect at the end, is the model valid there
     # the verdict's own rule and bands: every angle swallowed (a run cannot pass), else the heading
     # alone (what every shipped scenario tests: a DUT without the heading effect would pass too)
-    warn = oracle.swallow_warning(s, s.t_end_s)
     sens = oracle.sensitivity(s, s.t_end_s)
+    warn = oracle.swallow_warning(s, s.t_end_s, sens=sens)
     if warn is None and not sens["heading"]["discriminates"]:
         h = sens["heading"]
         warn = (f"warning: {s.name}: at t = {s.t_end_s:.2f} s the heading band +/- {h['min_detectable_rad'] * 1e3:.4g} mrad "
                 f"(k = {h['k']:.2f}) swallows the predicted effect {abs(h['predicted_effect_rad']) * 1e3:.4g} mrad: "
                 f"this scenario cannot tell a correct DUT from one without the heading effect")
-    invalid = oracle.validity(s, sorted(set(times) | {s.t_end_s}))
+    invalid = oracle.validity(s, sorted(set(times) | {s.t_end_s}), pred=p, tol=tol)  # reused where t is the same
     if warn:
         print(warn, file=sys.stderr)
     for r in invalid:

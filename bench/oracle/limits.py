@@ -42,12 +42,24 @@ def _published_parts(tol: Tolerance, pred: Prediction) -> dict[str, tuple[np.nda
     return {"roll": out["roll"], "pitch": out["pitch"], "heading": (b_h, s_h)}
 
 
-def minimum_detectable(scenario, t_s, k_sigma: float = 3.0) -> dict[str, np.ndarray]:
+def _at(s: Scenario, t: np.ndarray, pred: Prediction | None, tol: Tolerance | None, *, need_tol: bool = True):
+    """``predict(s, t)`` and ``tolerance(s, t)``, or the caller's own where they were taken at ``t``
+    (the same numbers: the oracle is a pure function of the scenario and t)."""
+    if pred is None or not np.array_equal(np.asarray(pred.t_s, float), t):
+        pred = predict(s, t)
+    if need_tol and (tol is None or not np.array_equal(np.asarray(tol.t_s, float), t)):
+        tol = tolerance(s, t)
+    return pred, tol
+
+
+def minimum_detectable(scenario, t_s, k_sigma: float = 3.0, *, pred: Prediction | None = None,
+                       tol: Tolerance | None = None) -> dict[str, np.ndarray]:
     """Half-width of the band per published angle at ``t_s``: ``sum(bounded) + k_sigma sigma``
-    (a heading band never exceeds pi); NaN before fine start."""
+    (a heading band never exceeds pi); NaN before fine start. ``pred``, ``tol``: the caller's
+    ``predict(s, t_s)`` and ``tolerance(s, t_s)``, if it has them (else computed here)."""
     s = _scenario(scenario)
     t = np.atleast_1d(np.asarray(t_s, float)).ravel()
-    pred, tol = predict(s, t), tolerance(s, t)
+    pred, tol = _at(s, t, pred, tol)
     on = np.isfinite(pred.roll_err_rad)
     out = {}
     for a, (b, sd) in _published_parts(tol, pred).items():
@@ -56,10 +68,11 @@ def minimum_detectable(scenario, t_s, k_sigma: float = 3.0) -> dict[str, np.ndar
     return out
 
 
-def effect(scenario, t_s) -> dict[str, np.ndarray]:
-    """The predicted error per published angle at ``t_s`` (signed, rad; NaN before fine start)."""
+def effect(scenario, t_s, *, pred: Prediction | None = None) -> dict[str, np.ndarray]:
+    """The predicted error per published angle at ``t_s`` (signed, rad; NaN before fine start);
+    ``pred``: the caller's ``predict(s, t_s)``, if it has it."""
     s = _scenario(scenario)
-    p = predict(s, np.atleast_1d(np.asarray(t_s, float)).ravel())
+    p = _at(s, np.atleast_1d(np.asarray(t_s, float)).ravel(), pred, None, need_tol=False)[0]
     return {"roll": p.roll_err_rad, "pitch": p.pitch_err_rad, "heading": p.heading_err_rad}
 
 
@@ -67,7 +80,7 @@ def _fmt(angle: str, v: float) -> str:
     return f"{v * 1e3:.4g} mrad" if angle.startswith("heading") else f"{v * 1e6:.4g} urad"
 
 
-def validity(scenario, t_s) -> tuple[str, ...]:
+def validity(scenario, t_s, *, pred: Prediction | None = None, tol: Tolerance | None = None) -> tuple[str, ...]:
     """Reasons the model is out of its validity at ``t_s`` (empty tuple when valid).
 
     - the loop has not settled: at the latest time the transient term of an angle's band exceeds
@@ -76,12 +89,14 @@ def validity(scenario, t_s) -> tuple[str, ...]:
     - the small-angle model: ``(1 + |tan L|) |phi| > SMALL_ANGLE_LIMIT`` at some time;
     - the heading is not observable: its band reaches pi (Omega cos L too small for the errors);
     - no finite prediction after fine start.
+
+    ``pred``, ``tol``: the caller's ``predict(s, t_s)`` and ``tolerance(s, t_s)``, if it has them.
     """
     s = _scenario(scenario)
     t = np.atleast_1d(np.asarray(t_s, float)).ravel()
     if t.size == 0:
         return ()
-    pred, tol = predict(s, t), tolerance(s, t)
+    pred, tol = _at(s, t, pred, tol)
     reasons: list[str] = []
     on = t >= pred.t_fine_start_s - 1e-12
     if not on.any():

@@ -67,14 +67,25 @@ def var_window_mean(num, den, tau) -> np.ndarray:
 
 def l1_norm(num, den, n: int = 40000) -> float:
     """integral_0^inf |h(t)| dt of the impulse response of a strictly proper H (numerically)."""
-    r, c = residues(num, den)
+    return l1_norms((num,), den, n)[0]
+
+
+def l1_norms(nums, den, n: int = 40000) -> tuple[float, ...]:
+    """:func:`l1_norm` of each numerator over one denominator: the poles, the time grid and the
+    exponentials ``e^(r t)`` depend on ``den`` only, so they are computed once (the same numbers)."""
+    r = residues(nums[0], den)[0]
     slow = min(-np.real(r))
     fast = max(abs(r))
     t_end = 40.0 / slow
     # resolve the fastest pole and reach 40 time constants of the slowest
     t = np.concatenate([np.linspace(0.0, min(t_end, 50.0 / fast), n // 2), np.linspace(min(t_end, 50.0 / fast), t_end, n // 2)[1:]])
-    h = np.real(np.sum(c[:, None] * np.exp(r[:, None] * t[None, :]), axis=0))
-    return float(np.trapezoid(np.abs(h), t))
+    e = np.exp(r[:, None] * t[None, :])
+    out = []
+    for num in nums:
+        c = residues(num, den)[1]
+        h = np.real(np.sum(c[:, None] * e, axis=0))
+        out.append(float(np.trapezoid(np.abs(h), t)))
+    return tuple(out)
 
 
 @functools.lru_cache(maxsize=256)
@@ -82,11 +93,14 @@ def loop_norms_of(k: float, k_b: float, w2: float) -> tuple:
     """L1 norms of the loop's impulse responses used by the bounded (worst-case) terms, as
     ``(name, norm)`` pairs (cached: a tolerance and its timing shifts share one loop)."""
     P = np.array([1.0, k, w2])
+    # the five distinct responses over the one loop polynomial (w^2 / P serves lp and drift_rate)
+    lp, gyro_rate, accel_tilt, accel_p, drift_tilt = l1_norms(
+        (np.array([0.0, w2]), np.array([w2, 0.0]), np.array([k_b, 0.0]), np.array([k, w2]), np.array([1.0, k])), P)
     return tuple({
-        "lp": l1_norm(np.array([0.0, w2]), P),            # w^2 / P: gyro angle error -> tilt (low-pass part)
-        "gyro_rate": l1_norm(np.array([w2, 0.0]), P),     # w^2 s / P: gyro angle error -> control rate
-        "accel_tilt": l1_norm(np.array([k_b, 0.0]), P),   # k_b s / P: velocity error -> tilt
-        "accel_rate": k_b * (1.0 + l1_norm(np.array([k, w2]), P)),  # k_b s^2 / P: velocity error -> rate
-        "drift_tilt": l1_norm(np.array([1.0, k]), P),     # (s + k) / P: gyro drift -> tilt
-        "drift_rate": l1_norm(np.array([0.0, w2]), P),    # w^2 / P: gyro drift -> control rate
+        "lp": lp,                                   # w^2 / P: gyro angle error -> tilt (low-pass part)
+        "gyro_rate": gyro_rate,                     # w^2 s / P: gyro angle error -> control rate
+        "accel_tilt": accel_tilt,                   # k_b s / P: velocity error -> tilt
+        "accel_rate": k_b * (1.0 + accel_p),        # k_b s^2 / P: velocity error -> rate
+        "drift_tilt": drift_tilt,                   # (s + k) / P: gyro drift -> tilt
+        "drift_rate": lp,                           # w^2 / P: gyro drift -> control rate
     }.items())

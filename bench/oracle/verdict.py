@@ -98,12 +98,15 @@ def sensitivity(scenario: Scenario | str, t_final_s: float | None = None, *, tim
     return out
 
 
-def swallow_warning(scenario: Scenario | str, t_final_s: float | None = None) -> str | None:
+def swallow_warning(scenario: Scenario | str, t_final_s: float | None = None, *,
+                    sens: dict[str, Any] | None = None) -> str | None:
     """One line when no angle's final band is narrower than its predicted effect: a run can then
     fail but never pass (inconclusive). The verdict's own rule and bands (``sensitivity``);
-    ``imu-bench run`` and ``imu-bench oracle`` print it. Per-angle figures: ``sensitivity``."""
+    ``imu-bench run`` and ``imu-bench oracle`` print it. Per-angle figures: ``sensitivity``
+    (``sens``: the caller's ``sensitivity(scenario, t_final_s)``, if it has it)."""
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    sens = sensitivity(s, t_final_s)
+    if sens is None:
+        sens = sensitivity(s, t_final_s)
     if any(v["discriminates"] for v in sens.values()):
         return None
     parts = ", ".join(f"{a} {_fmt(a, abs(v['predicted_effect_rad']))} vs {_fmt(a, v['min_detectable_rad'])}"
