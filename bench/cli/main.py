@@ -34,16 +34,20 @@ COMMAND_MODULES = (
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    """The parser. Given the command line ``argv``, only the sub-command it names gets its
-    arguments (the others are listed by NAME and HELP only), so ``imu-bench --help`` and
-    ``imu-bench oracle ...`` never build, say, python-can's bus flags; without ``argv``, every one."""
+    """The parser. Given the command line ``argv``, only the sub-command it names is loaded and
+    built (``imu-bench oracle ...`` never imports, say, python-can for the bus flags of ``run``),
+    and a command line that names none (``--help``, a typo) gets every sub-command by NAME and
+    HELP only; without ``argv``, every sub-command with its arguments."""
     parser = program.Parser(prog="imu-bench", description="INS self-alignment test bench over CAN")
     program.add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=program.Parser)
     sub.required = True
     chosen = None if argv is None else _command_of(argv)
-    for modname in COMMAND_MODULES:
-        mod = importlib.import_module(modname)  # light: NAME, HELP; heavy imports live in add_arguments / run
+    mods = None
+    if argv and argv[0] == chosen and f"bench.cli.{chosen}" in COMMAND_MODULES:  # a module is named after its command
+        mod = importlib.import_module(f"bench.cli.{chosen}")
+        mods = [mod] if mod.NAME == chosen else None
+    for mod in mods or (importlib.import_module(m) for m in COMMAND_MODULES):  # light: NAME, HELP
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
         if argv is None or mod.NAME == chosen:
             mod.add_arguments(p)
@@ -52,14 +56,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _command_of(argv: list[str]) -> str | None:
-    """The sub-command ``argv`` names: its first word that is not one of the top-level options
-    (-h, --help, --version: none takes a value); None if it names none."""
-    for i, word in enumerate(argv):
-        if word == "--":
-            return argv[i + 1] if i + 1 < len(argv) else None
-        if not word.startswith("-") or word == "-":
-            return word
-    return None
+    """The sub-command ``argv`` names: its first word that is not an option (the top-level
+    options, -h, --help and --version, take no value); None if it names none."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
