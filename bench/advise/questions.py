@@ -75,9 +75,9 @@ class Spec:
 
 @functools.lru_cache(maxsize=None)
 def _attitude_cycle_s(layout: str) -> float:
-    import dbc
+    from dbc.cycles import stream_cycles_ms  # the DBC's numbers without cantools
 
-    return dbc.load(layout).stream_messages("ins_attitude")[0].cycle_time_ms / 1000.0
+    return stream_cycles_ms(layout)["ins_attitude"][0] / 1000.0
 
 
 def final_output_s(s: Scenario) -> float:
