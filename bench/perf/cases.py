@@ -45,6 +45,7 @@ CASES: dict[str, Callable[[bool], list[dict]]] = {
     "emulator": emulator_rows,
     "modes": lambda quick: __import__("bench.perf.modes", fromlist=["modes_rows"]).modes_rows(quick),
     "campaign": lambda quick: __import__("bench.perf.campaign", fromlist=["campaign_rows"]).campaign_rows(quick),
+    "startup": lambda quick: __import__("bench.perf.startup", fromlist=["startup_rows"]).startup_rows(quick),
 }
 
 
