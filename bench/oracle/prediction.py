@@ -221,6 +221,25 @@ def _components(m, te, on, avg, tau, drift, dh, cyc=None, tc0=None) -> dict[str,
     return comp
 
 
+def take_rows(obj, idx):
+    """``obj`` (a :class:`Prediction` or a tolerance) at the rows ``idx`` of its ``t_s`` (a mask or
+    indices): every array along t, in dicts too, indexed; the rest as it is. The oracle is
+    evaluated element by element in t, so this is ``predict(s, t_s[idx])`` (or the tolerance's)
+    without evaluating it again (tests/bench/test_oracle_rows.py holds it bit for bit)."""
+    import dataclasses
+
+    n = np.shape(obj.t_s)
+
+    def cut(v):
+        if isinstance(v, np.ndarray) and v.shape == n:
+            return v[idx]
+        if isinstance(v, dict):
+            return {k: cut(x) for k, x in v.items()}
+        return v
+
+    return dataclasses.replace(obj, **{f.name: cut(getattr(obj, f.name)) for f in dataclasses.fields(obj)})
+
+
 def predict(scenario: Scenario | str, t_s) -> Prediction:
     """Predict the DUT's errors at ``t_s`` (seconds after IMU power-on), any shape (1-d out)."""
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario

@@ -17,10 +17,10 @@ import numpy as np
 
 from bench.oracle.conventions import wrap_pi
 from bench.oracle.facts import RunFacts, cannot_judge, end_short
-from bench.oracle.prediction import predict
+from bench.oracle.prediction import Prediction, predict, take_rows
 from bench.oracle.thresholds import (ANGLES, DISCRIMINATION_FACTOR, FALSE_ALARM_RATE, FINAL_SHARE, TIMELINE_OUTPUTS,
                                      band, band_parts, correlation_time_s, k_for, n_eff, sidak)
-from bench.oracle.tolerances import tolerance
+from bench.oracle.tolerances import Tolerance, tolerance
 from bench.scenario import Scenario, load_scenario
 
 _STATE_NAMES = {0: "wait", 1: "coarse", 2: "fine", 3: "aligned", 4: "fault"}
@@ -117,14 +117,16 @@ def swallow_warning(scenario: Scenario | str, t_final_s: float | None = None, *,
 
 def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, timeline: Mapping[str, Any] | None = None,
           alignment_state: str | None = None, t_final_s: float | None = None, *, facts: RunFacts | None = None,
-          model_notes: Sequence[str] = ()) -> Verdict:
+          model_notes: Sequence[str] = (), at_timeline: tuple[Prediction, Tolerance] | None = None) -> Verdict:
     """Judge a run: pass, fail or inconclusive (docs/theory.md, "How a verdict is reached").
 
     ``final_errors``: ``roll_rad``, ``pitch_rad``, ``heading_rad`` of the last attitude output
     (None: no output at all); ``timeline``: columns ``t_s``, ``roll_err_rad``, ``pitch_err_rad``,
     ``heading_err_rad`` (optional ``heading_inst_err_rad``, ``state``); ``t_final_s``: the time of
     the final errors (default: the timeline's last t, else the scenario's end); ``facts``: the
-    run's completeness and timing; ``model_notes``: the oracle's validity notes (any -> inconclusive).
+    run's completeness and timing; ``model_notes``: the oracle's validity notes (any -> inconclusive);
+    ``at_timeline``: the caller's ``(predict(s, t), tolerance(s, t))`` at the timeline's ``t_s``, if
+    it has them (the same numbers, not evaluated again: :func:`bench.oracle.prediction.take_rows`).
     """
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario
     fails: list[str] = []
@@ -137,7 +139,12 @@ def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, ti
         # on a complete recording the DUT stopped publishing: its failure; otherwise already blocked
         fails.append(short)
     tf = np.array([t_final_s])
-    pred, tol = predict(s, tf), tolerance(s, tf)
+    tl_t = np.asarray(timeline["t_s"], float) if has_tl else None
+    at = at_timeline if has_tl and at_timeline is not None and _at_times(at_timeline, tl_t) else None
+    if at is not None and tl_t[-1] == tf[0]:
+        pred, tol = take_rows(at[0], slice(-1, None)), take_rows(at[1], slice(-1, None))
+    else:
+        pred, tol = predict(s, tf), tolerance(s, tf)
     a_final = FALSE_ALARM_RATE * (FINAL_SHARE if has_tl else 1.0)
     k_final = k_for(sidak(a_final, len(ANGLES)))
     outs = _final_outputs(pred)
@@ -187,7 +194,7 @@ def judge(scenario: Scenario | str, final_errors: Mapping[str, float] | None, ti
     expected = "aligned" if t_final_s >= t_aligned - 1e-9 else "fine"
     if alignment_state is not None and str(alignment_state).lower() != expected:
         fails.append(f"alignment state is {alignment_state!r} at t = {t_final_s:.2f} s, expected {expected!r}")
-    rows, outside = _judge_timeline(s, timeline, pred.t_avg_start_s, thresholds, fails) if has_tl else (0, {})
+    rows, outside = _judge_timeline(s, timeline, pred.t_avg_start_s, thresholds, fails, at) if has_tl else (0, {})
     sens = {}
     for a in ANGLES:
         c = checks[a]
@@ -222,14 +229,21 @@ def _t_aligned_on_grid(s: Scenario) -> float:
     return (n_a + n_c + round(s.alignment.fine_s * rate)) / rate
 
 
-def _judge_timeline(s: Scenario, timeline, t_avg_start_s: float, thresholds: dict, fails: list[str]):
+def _at_times(at, t) -> bool:
+    return all(np.shape(x.t_s) == np.shape(t) and np.array_equal(np.asarray(x.t_s, float), t) for x in at)
+
+
+def _judge_timeline(s: Scenario, timeline, t_avg_start_s: float, thresholds: dict, fails: list[str], at=None):
     t = np.asarray(timeline["t_s"], float)
     settled = t > t_avg_start_s + 0.5 / s.imu.rate_hz
     if not settled.any():
         return 0, {}
     ts = t[settled]
-    pr = predict(s, ts)
-    tl = tolerance(s, ts)
+    if at is not None:  # the caller's, at these very times
+        pr, tl = take_rows(at[0], settled), take_rows(at[1], settled)
+    else:
+        pr = predict(s, ts)
+        tl = tolerance(s, ts)
     rows = int(settled.sum())
     spacing = float(np.median(np.diff(ts))) if rows > 1 else 1.0 / s.imu.rate_hz
     present = [(a, col) for a, col in TIMELINE_OUTPUTS if col in timeline]

@@ -85,22 +85,21 @@ def write_timeline(path: Path, cols: dict, pred=None, tol=None) -> None:
     allc = {**cols, **extra}
     from bench.store.rundir import atomic_open
 
+    text = {}  # each column formatted at once (the same text as one value at a time, row by row)
+    for c in TIMELINE_COLUMNS:
+        v = allc[c]
+        if c == "state":
+            text[c] = list(v)
+        elif c in ("k", "heading_averaged"):
+            text[c] = [int(x) for x in np.asarray(v, float).tolist()]
+        elif c == "t_s":
+            text[c] = [f"{x:.4f}" for x in np.asarray(v, float).tolist()]
+        else:
+            text[c] = ["" if x != x else f"{x:.6e}" for x in np.asarray(v, float).tolist()]
     with atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TIMELINE_COLUMNS)
-        for i in range(n):
-            row = []
-            for c in TIMELINE_COLUMNS:
-                v = allc[c][i]
-                if c == "state":
-                    row.append(v)
-                elif c in ("k", "heading_averaged"):
-                    row.append(int(v))
-                elif c == "t_s":
-                    row.append(f"{v:.4f}")
-                else:
-                    row.append("" if v != v else f"{v:.6e}")
-            w.writerow(row)
+        w.writerows(zip(*(text[c] for c in TIMELINE_COLUMNS)))
 
 
 def read_timeline(path: Path) -> dict:

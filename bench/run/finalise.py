@@ -37,7 +37,7 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     cols = timeline.columns()
     t = cols["t_s"]
     pred = tol = None
-    if len(t):
+    if len(t):  # evaluated once: the verdict and the validity take their rows from these
         pred = oracle.predict(scenario, t)
         tol = oracle.tolerance(scenario, t)
     write_timeline(out / "timeline.csv", cols, pred, tol)
@@ -81,7 +81,8 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
                          t_final_s=float(last.t_s) if last is not None else None, facts=facts,
                          # the oracle's own validity, at the final time only (rows just after the
                          # averaging starts would be flagged as unsettled: oracle.validity)
-                         model_notes=oracle.validity(scenario, [float(last.t_s)]) if last is not None else ())
+                         model_notes=_validity(oracle, scenario, float(last.t_s), t, pred, tol) if last is not None else (),
+                         at_timeline=(pred, tol) if len(t) else None)
         vd = v.to_dict()
         verdict, reasons = v.verdict, list(v.reasons)
         judgement = Judgement(v.false_alarm_rate, vd["thresholds"], vd["sensitivity"])
@@ -108,6 +109,16 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     if interrupted:
         raise RunInterrupted(interrupted, out)
     return result
+
+
+def _validity(oracle, scenario, t_last: float, t, pred, tol) -> tuple[str, ...]:
+    """``oracle.validity(scenario, [t_last])``, from the timeline's last row where that is t_last."""
+    if pred is not None and len(t) and float(t[-1]) == t_last:
+        from bench.oracle.prediction import take_rows
+
+        last = slice(-1, None)
+        return oracle.validity(scenario, [t_last], pred=take_rows(pred, last), tol=take_rows(tol, last))
+    return oracle.validity(scenario, [t_last])
 
 
 def _artifacts(out: Path, opts: RunOptions) -> Artifacts:
