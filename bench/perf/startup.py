@@ -32,6 +32,7 @@ __all__ = ["startup_rows", "TARGET_LIGHT_S", "TARGET_RUN_S"]
 TARGET_LIGHT_S = 0.3  # issue 19: `imu-bench --help` and `imu-bench oracle` each <= 0.3 s
 TARGET_RUN_S = 3.0    # issue 19: the whole `imu-bench run paper-fig6-8` process, plot included, <= 3 s
 SCENARIO = "paper-fig6-8"
+CASE = "9 startup"
 
 # one instrumented run: the phases' wall times (the loop's from result.json), printed as JSON
 _SPLIT = r"""
@@ -95,6 +96,7 @@ def _split(cwd: Path) -> dict | None:
 
 
 def startup_rows(quick: bool) -> list[dict]:
+    """The three rows; ``quick`` (a smoke test: fewer processes) judges no target."""
     n_light = 3 if quick else 7
     n_run = 1 if quick else 3
     rows: list[dict] = []
@@ -104,13 +106,13 @@ def startup_rows(quick: bool) -> list[dict]:
         numpy_s, _ = best_process_s([sys.executable, "-c", "import numpy"], n_light, cwd)
         base_note = f"best of {n_light} processes; same run: python -c pass {bare:.3f} s, python -c 'import numpy' {numpy_s:.3f} s"
         help_s, _ = best_process_s([*_bench_cmd(), "--help"], n_light, cwd)
-        rows.append(row("startup", "imu-bench --help, whole process", help_s, "s", "python -c pass", bare, better=LOWER,
-                        target=f"<= {TARGET_LIGHT_S:g} s", met=help_s <= TARGET_LIGHT_S,
+        rows.append(row(CASE, "imu-bench --help, whole process", help_s, "s", "python -c pass", bare, better=LOWER,
+                        target=f"<= {TARGET_LIGHT_S:g} s", met=None if quick else help_s <= TARGET_LIGHT_S,
                         note=f"{base_note}; lower is better"))
         oracle_s, _ = best_process_s([*_bench_cmd(), "oracle", SCENARIO], n_light, cwd)
-        rows.append(row("startup", f"imu-bench oracle {SCENARIO}, whole process", oracle_s, "s",
+        rows.append(row(CASE, f"imu-bench oracle {SCENARIO}, whole process", oracle_s, "s",
                         "python -c 'import numpy'", numpy_s, better=LOWER, target=f"<= {TARGET_LIGHT_S:g} s",
-                        met=oracle_s <= TARGET_LIGHT_S, note=f"{base_note}; lower is better"))
+                        met=None if quick else oracle_s <= TARGET_LIGHT_S, note=f"{base_note}; lower is better"))
         runs = [0]
 
         def run_argv() -> list[str]:
@@ -135,7 +137,7 @@ def startup_rows(quick: bool) -> list[dict]:
             split = (f"split of one instrumented run ({sp['main_s'] + bare:.2f} s): startup and set-up "
                      f"{startup + bare:.2f} s (interpreter {bare:.2f} s), loop {sp['loop_s']:.2f} s, finalisation "
                      f"{sp['finalise_s']:.2f} s of which plot {sp['plot_s']:.2f} s")
-        rows.append(row("startup", f"imu-bench run {SCENARIO}, whole process, plot included", best, "s",
-                        "python -c pass", bare, better=LOWER, target=f"<= {TARGET_RUN_S:g} s", met=best <= TARGET_RUN_S,
+        rows.append(row(CASE, f"imu-bench run {SCENARIO}, whole process, plot included", best, "s",
+                        "python -c pass", bare, better=LOWER, target=f"<= {TARGET_RUN_S:g} s", met=None if quick else best <= TARGET_RUN_S,
                         note=f"best of {n_run} processes; {split}; lower is better"))
     return rows
