@@ -59,7 +59,7 @@ def run(args) -> int:
     # the scenario as loaded: does its band swallow its own effect at the end, is the model valid there
     # the verdict's own rule and bands: every angle swallowed (a run cannot pass), else the heading
     # alone (what every shipped scenario tests: a DUT without the heading effect would pass too)
-    sens = oracle.sensitivity(s, s.t_end_s)
+    sens = oracle.sensitivity(s, s.t_end_s, at=(p, tol))  # its row at the end, if t has one
     warn = oracle.swallow_warning(s, s.t_end_s, sens=sens)
     if warn is None and not sens["heading"]["discriminates"]:
         h = sens["heading"]

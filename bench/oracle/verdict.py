@@ -81,13 +81,21 @@ def _final_outputs(pred) -> dict[str, str]:
     return {"roll": "roll", "pitch": "pitch", "heading": "heading_avg" if bool(pred.averaged[0]) else "heading_inst"}
 
 
-def sensitivity(scenario: Scenario | str, t_final_s: float | None = None, *, timeline_judged: bool = True) -> dict[str, Any]:
+def sensitivity(scenario: Scenario | str, t_final_s: float | None = None, *, timeline_judged: bool = True,
+                at: tuple[Prediction, Tolerance] | None = None) -> dict[str, Any]:
     """Per angle at ``t_final_s`` (default the scenario's end): the minimum detectable error (the final
-    check's band half-width), the predicted effect, and whether the band can tell the effect from zero."""
+    check's band half-width), the predicted effect, and whether the band can tell the effect from zero.
+    ``at``: the caller's ``(predict, tolerance)`` at some times; its row at ``t_final_s`` is used
+    if it has one (:func:`bench.oracle.prediction.take_rows`), else they are evaluated here."""
     s = load_scenario(scenario) if isinstance(scenario, str) else scenario
     t = s.t_end_s if t_final_s is None else float(t_final_s)
     tf = np.array([t])
-    pred, tol = predict(s, tf), tolerance(s, tf)
+    hit = np.flatnonzero(np.asarray(at[0].t_s, float) == t) if at is not None and _at_times(at, at[0].t_s) else ()
+    if len(hit):
+        row = slice(int(hit[0]), int(hit[0]) + 1)
+        pred, tol = take_rows(at[0], row), take_rows(at[1], row)
+    else:
+        pred, tol = predict(s, tf), tolerance(s, tf)
     k = k_for(sidak(FALSE_ALARM_RATE * (FINAL_SHARE if timeline_judged else 1.0), len(ANGLES)))
     out = {}
     for a, o in _final_outputs(pred).items():

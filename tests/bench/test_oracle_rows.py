@@ -85,3 +85,14 @@ def test_validity_with_the_callers_rows_is_the_same():
     last = slice(-1, None)
     assert oracle.validity(s, [float(t[-1])], pred=take_rows(pred, last), tol=take_rows(tol, last)) == \
         oracle.validity(s, [float(t[-1])])
+
+
+@pytest.mark.parametrize("name", ["paper-fig6-8", "paper-fd", "late-start"])
+def test_sensitivity_with_the_callers_rows_is_the_same(name):
+    s = load_scenario(name)
+    t = np.array([s.t_end_s / 3.0, s.t_end_s])
+    at = (oracle.predict(s, t), oracle.tolerance(s, t))
+    assert oracle.sensitivity(s, s.t_end_s, at=at) == oracle.sensitivity(s, s.t_end_s)
+    # rows without the end time: evaluated afresh, the same answer
+    early = (oracle.predict(s, t[:1]), oracle.tolerance(s, t[:1]))
+    assert oracle.sensitivity(s, s.t_end_s, at=early) == oracle.sensitivity(s, s.t_end_s)
