@@ -11,15 +11,18 @@ file's ``BA_DEF_DEF_`` default. tests/dbc/test_cycles.py holds the result equal 
 from __future__ import annotations
 
 import functools
-import re
-from importlib import resources
+from pathlib import Path
 
 __all__ = ["stream_cycles_ms"]
 
 _LAYOUTS = ("classic", "fd")  # dbc.contract.LAYOUTS (tests/dbc/test_cycles.py keeps them equal)
-_BO = re.compile(r"^BO_\s+(\d+)\s+(\w+)\s*:", re.M)
-_ATTR = re.compile(r'^BA_\s+"(GenMsgCycleTime|Stream)"\s+BO_\s+(\d+)\s+("?)([^";]*)\3\s*;', re.M)
-_DEFAULT = re.compile(r'^BA_DEF_DEF_\s+"(GenMsgCycleTime|Stream)"\s+("?)([^";]*)\2\s*;', re.M)
+_NAMES = ("GenMsgCycleTime", "Stream")
+
+
+def _value(text: str) -> str:
+    """A DBC attribute value as text: a quoted string without its quotes, or a number."""
+    text = text.strip().rstrip(";").strip()
+    return text[1:-1] if len(text) >= 2 and text[0] == text[-1] == '"' else text
 
 
 @functools.lru_cache(maxsize=None)
@@ -31,13 +34,28 @@ def stream_cycles_ms(layout: str) -> dict[str, tuple[int, ...]]:
 
         db = load(layout)  # raises the contract's error for an unknown layout
         return {s: tuple(m.cycle_time_ms for m in db.stream_messages(s)) for s in db.streams}
-    text = resources.files("dbc.files").joinpath(f"imu_{layout}.dbc").read_text(encoding="utf-8")
+    path = Path(__file__).parent / "files" / f"imu_{layout}.dbc"  # where an install puts it (dbc.contract.dbc_path)
+    if path.is_file():
+        text = path.read_text(encoding="utf-8")
+    else:  # not on a file system (a zip): through importlib.resources, as dbc.contract.dbc_path
+        from importlib import resources
+
+        text = resources.files("dbc.files").joinpath(f"imu_{layout}.dbc").read_text(encoding="utf-8")
     defaults = {"GenMsgCycleTime": "0", "Stream": ""}
-    defaults.update({m[1]: m[3] for m in _DEFAULT.finditer(text)})
-    attrs: dict[tuple[str, int], str] = {(m[1], int(m[2])): m[4] for m in _ATTR.finditer(text)}
+    attrs: dict[tuple[str, int], str] = {}
+    order: list[int] = []  # message IDs in the file's order
+    for line in text.splitlines():  # line by line: the three kinds of line below, nothing else read
+        words = line.split(None, 4)
+        if not words:
+            continue
+        if words[0] == "BO_" and len(words) >= 3 and words[1].isdigit():
+            order.append(int(words[1]))  # BO_ <id> <name>: <size> <node>
+        elif words[0] == "BA_" and len(words) == 5 and words[2] == "BO_" and words[1].strip('"') in _NAMES:
+            attrs[(words[1].strip('"'), int(words[3]))] = _value(words[4])  # BA_ "<name>" BO_ <id> <value>;
+        elif words[0] == "BA_DEF_DEF_" and len(words) >= 3 and words[1].strip('"') in _NAMES:
+            defaults[words[1].strip('"')] = _value(line.split(None, 2)[2])  # BA_DEF_DEF_ "<name>" <value>;
     out: dict[str, list[int]] = {}
-    for m in _BO.finditer(text):
-        frame_id = int(m[1])
+    for frame_id in order:
         stream = attrs.get(("Stream", frame_id), defaults["Stream"])
         if stream:
             out.setdefault(stream, []).append(int(attrs.get(("GenMsgCycleTime", frame_id), defaults["GenMsgCycleTime"])))

@@ -144,8 +144,20 @@ class Loop:
         return self._sum(t, "z", labels, order=order, uncoupled=True)
 
     def _basis(self, t):
+        """(E, F) at t: ``zh`` and ``zhd`` (and the integrals built from them) ask for the same t in
+        turn, so the last few are kept on this loop (read-only arrays: the very same numbers)."""
         s = np.maximum(np.asarray(t, float) - self.t_f, 0.0)
-        return damped_basis(s, self.sc, self.qc, self.q0)
+        key = (s.shape, s.tobytes())
+        memo = self.__dict__.setdefault("_basis_memo", {})
+        got = memo.get(key)
+        if got is None:
+            got = damped_basis(s, self.sc, self.qc, self.q0)
+            for a in got:
+                a.flags.writeable = False
+            if len(memo) >= 8:  # bounded: a loop evaluated at many different times keeps the latest
+                memo.pop(next(iter(memo)))
+            memo[key] = got
+        return got
 
     def zh(self, t):
         E, F = self._basis(t)

@@ -22,3 +22,14 @@ def test_cycles_equal_cantools(layout):
 def test_unknown_layout_is_the_contracts_error():
     with pytest.raises(dbc.ContractError, match="layout must be one of"):
         stream_cycles_ms("nope")
+
+
+def test_the_file_read_is_the_contracts():
+    # dbc.cycles reads the file beside it; dbc.contract.dbc_path names the one cantools loads
+    from pathlib import Path
+
+    import dbc.cycles
+    from dbc.contract import dbc_path
+
+    for layout in LAYOUTS:
+        assert (Path(dbc.cycles.__file__).parent / "files" / f"imu_{layout}.dbc").resolve() == dbc_path(layout).resolve()
