@@ -34,6 +34,44 @@ HEADING_VIEW_BANDS = 4.0
 _SPEC = (("roll", 1e6, "urad"), ("pitch", 1e6, "urad"))
 
 
+MAX_LINE_POINTS = 4000
+"""A line with more points than this is drawn through its min/max envelope (:func:`envelope`):
+about three points per pixel column of an axes 11 in wide at 110 dpi, so the picture is the same;
+the paper's 300 s run (3,000 rows) is drawn point for point, an hour's 36,000 rows from 4,000."""
+
+
+def envelope(t, y, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` thinned to at most about ``max_points``: the rows in bins of equal count, each bin
+    drawn by its minimum and its maximum in time order, so every excursion stays in the picture;
+    NaN rows kept (a line breaks there, as before). Short series are returned as they are."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    size = -(-2 * n // max_points)  # rows per bin: two points a bin
+    keep = np.zeros(n, bool)
+    keep[np.flatnonzero(~np.isfinite(y))] = True  # the gaps
+    keep[[0, n - 1]] = True
+    filled = np.where(np.isfinite(y), y, np.nan)
+    m = (n // size) * size
+    blocks = filled[:m].reshape(-1, size)
+    ok = np.isfinite(blocks).any(axis=1)
+    base = np.arange(len(blocks)) * size
+    with np.errstate(invalid="ignore"):
+        lo = np.nanargmin(np.where(ok[:, None], blocks, 0.0), axis=1)
+        hi = np.nanargmax(np.where(ok[:, None], blocks, 0.0), axis=1)
+    keep[(base + lo)[ok]] = True
+    keep[(base + hi)[ok]] = True
+    if m < n:
+        keep[m:] = True  # the last, partial bin as it is
+    return t[keep], y[keep]
+
+
+def _line(ax, t, y, *args, **kwargs):
+    """``ax.plot`` through :func:`envelope`."""
+    return ax.plot(*envelope(t, y), *args, **kwargs)
+
+
 def verdict_title(result: dict | None, title: str = "") -> str:
     """``name: PASS`` / ``FAIL: first reason`` / ``INCONCLUSIVE: first reason`` (shortened to one line)."""
     head = title or (f"{result.get('scenario', '')}: alignment errors (estimate minus truth)" if result else
@@ -182,11 +220,11 @@ def figure(cols: dict, pred=None, tol=None, *, result: dict | None = None, title
 
     for ax, (a, scale, unit) in zip(axes[:2], _SPEC):
         e = np.asarray(cols[f"{a}_err_rad"], float) * scale
-        ax.plot(t, e, color="C0", lw=1.3, label="DUT (published)", zorder=3)
+        _line(ax, t, e, color="C0", lw=1.3, label="DUT (published)", zorder=3)
         view = [e[settled & np.isfinite(e)]]
         if pred is not None:
             p = pv(f"{a}_err_rad") * scale
-            ax.plot(t, p, color="C3", lw=1.0, label="oracle prediction", zorder=2)
+            _line(ax, t, p, color="C3", lw=1.0, label="oracle prediction", zorder=2)
             view.append(p[settled])
             band_t, fin_w, ks = _judged(tol, result, a, t)
             if band_t is not None:
@@ -223,7 +261,7 @@ def _heading_residual(ax, cols, pred, tol, result, t, settled) -> None:
     e = np.asarray(cols["heading_err_rad"], float)
     ax.set_ylabel("published heading\nminus oracle [mrad]")
     if pred is None:
-        ax.plot(t, e * scale, color="C0", lw=1.3, label="DUT published heading error (no prediction)")
+        _line(ax, t, e * scale, color="C0", lw=1.3, label="DUT published heading error (no prediction)")
         _limits(ax, (e * scale)[settled], 1e-3)
         return
     p = np.broadcast_to(np.asarray(pred.heading_err_rad, float), t.shape)
@@ -235,7 +273,7 @@ def _heading_residual(ax, cols, pred, tol, result, t, settled) -> None:
                         label=("judged band" + (f" ({ks})" if ks else "")) if result is not None
                         else "tolerance band (oracle)")
     ax.axhline(0.0, color="C3", lw=1.0, label="oracle prediction (zero residual)")
-    ax.plot(t[m], d[m] * scale, color="C0", lw=1.3, label="DUT published (averaged, eq 22) minus oracle", zorder=3)
+    _line(ax, t[m], d[m] * scale, color="C0", lw=1.3, label="DUT published (averaged, eq 22) minus oracle", zorder=3)
     if fin_w is not None:
         ax.errorbar([t[-1]], [0.0], yerr=[fin_w * scale], color="k", capsize=4, lw=1.2, zorder=4,
                     label=f"final check: band +/- {fin_w * scale:.3g} mrad")
@@ -261,15 +299,15 @@ def _heading_inst(ax, cols, pred, tol, result, t, settled, marks) -> None:
     if settled.sum() > 1:  # a short run: a tenth of its settled span
         window = min(window, max((t[settled][-1] - t[settled][0]) / 10.0, float(np.median(np.diff(t)))))
     f = moving_mean(t, e, window)
-    ax.plot(t, e, color="0.65", lw=0.4, alpha=0.35, label="DUT instantaneous (control rates), raw", zorder=1)
-    ax.plot(t, f, color="C2", lw=1.3, label=f"DUT instantaneous, {window:.3g} s centred moving mean", zorder=3)
+    _line(ax, t, e, color="0.65", lw=0.4, alpha=0.35, label="DUT instantaneous (control rates), raw", zorder=1)
+    _line(ax, t, f, color="C2", lw=1.3, label=f"DUT instantaneous, {window:.3g} s centred moving mean", zorder=3)
     later = settled & (t >= t[settled][0] + window / 2) if settled.any() else settled
     if later.any():  # the filter's own start-up (half a window) stays out of the scale
         settled = later
     view = [f[settled]]
     if pred is not None:
         p = np.broadcast_to(np.asarray(pred.heading_inst_err_rad, float), t.shape) * scale
-        ax.plot(t, p, color="C1", lw=1.0, label="oracle instantaneous", zorder=2)
+        _line(ax, t, p, color="C1", lw=1.0, label="oracle instantaneous", zorder=2)
         view.append(p[settled])
         band_t, _, ks = _judged(tol, result, "heading_inst", t)
         if band_t is not None and result is not None:
