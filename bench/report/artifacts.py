@@ -167,12 +167,16 @@ def summary_table(result: dict) -> str:
 
 
 def plot_run(path: Path, cols: dict, pred=None, tol=None, title: str = "", marks: dict | None = None,
-             result: dict | None = None) -> None:
+             result: dict | None = None, keep=None) -> bool:
     """plot.png: the errors against time at their judged bands' scale, the verdict in the title when
-    ``result`` (result.json's dict) is given; panels and bands: :mod:`bench.report.plot`."""
+    ``result`` (result.json's dict) is given; panels and bands: :mod:`bench.report.plot`. ``keep``:
+    asked once the figure is drawn; False: the file is not written. True when it was written."""
     from bench.report.plot import draw_run
     from bench.store.rundir import atomic_open
 
     png = draw_run(cols, pred, tol, result=result, title=title, marks=marks)
+    if keep is not None and not keep():
+        return False
     with atomic_open(path, "wb") as f:  # a half-drawn plot never appears under its name
         f.write(png)
+    return True

@@ -92,15 +92,26 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     if late:  # a signal during the finalisation: the run is interrupted, whatever the verdict would have been
         interrupted = late
         verdict, reasons = "interrupted", [f"run interrupted by {late} during finalisation"]
-    result = RunResult(
-        scenario=scenario.name, verdict=verdict, t_end_s=float(last.t_s) if last else 0.0,
-        alignment_state=align_state, truth=truth, estimate=estimate, error=error, predicted=predicted,
-        tolerance=tolerance, frames=frames, artifacts=_artifacts(out, opts), reasons=tuple(reasons), run=run_info,
-        dut_counters=dut_counts, states=tuple(StateChange(ts, s) for ts, s in monitor.states_seen),
-        judgement=judgement)
+
+    def result_of(verdict, reasons) -> RunResult:
+        return RunResult(
+            scenario=scenario.name, verdict=verdict, t_end_s=float(last.t_s) if last else 0.0,
+            alignment_state=align_state, truth=truth, estimate=estimate, error=error, predicted=predicted,
+            tolerance=tolerance, frames=frames, artifacts=_artifacts(out, opts), reasons=tuple(reasons), run=run_info,
+            dut_counters=dut_counts, states=tuple(StateChange(ts, s) for ts, s in monitor.states_seen),
+            judgement=judgement)
+
+    result = result_of(verdict, reasons)
     if opts.plot and len(t) and not (interrupted or signal_caught()):  # a signal: no slow plot, finish now
+        # written only if no signal came while it was drawn: its title states the verdict
         plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
-                 marks=oracle.paper_marks(scenario), result=result.to_json())  # after the verdict: in the title
+                 marks=oracle.paper_marks(scenario), result=result.to_json(),  # after the verdict: in the title
+                 keep=lambda: not signal_caught())
+    late = None if interrupted else signal_caught()
+    if late:  # a signal while the plot was drawn (or skipped): interrupted, as above
+        interrupted = late
+        verdict, reasons = "interrupted", [f"run interrupted by {late} during finalisation"]
+        result = result_of(verdict, reasons)
     # commit order: result.json, then the manifest last (both atomic). A signal from here on is
     # after the decision: the files agree ("complete") and the command exits with the verdict.
     write_json(out / "result.json", result.to_json())
