@@ -172,35 +172,34 @@ def draw_run(cols: dict, pred=None, tol=None, *, result: dict | None = None, tit
 
 
 def png_tight(fig, dpi: int) -> bytes:
-    """``fig.savefig(format="png", dpi=dpi, bbox_inches="tight")`` from one rendering.
+    """``fig.savefig(format="png", dpi=dpi, bbox_inches="tight")``, pixel for pixel, with one layout pass fewer.
 
-    savefig's "tight" lays the figure out twice (a draw to find the extent, then the drawing
-    itself); here the figure is drawn once on its Agg canvas, its tight extent (plus
-    ``savefig.pad_inches``) taken from that very drawing and cut out of it, what lies beyond the
-    figure filled with its face colour, as savefig does. The same picture, the same size, shifted
-    by less than half a pixel (savefig draws at the extent's fractional origin).
+    savefig's "tight" first draws the whole figure with rendering switched off, to place what a
+    draw places, then takes the tight extent and draws again. :func:`figure` has already laid the
+    figure out (``tight_layout``), so the extent is taken at once, the figure moved onto it as
+    savefig moves it (matplotlib's own ``adjust_bbox``) and drawn once on its Agg canvas
+    (tests/bench/test_report_plot.py compares the pixels with savefig's).
     """
+    try:
+        from matplotlib import _tight_bbox
+    except ImportError:  # another matplotlib: its own savefig
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=dpi, format="png", bbox_inches="tight", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        return buf.getvalue()
     from matplotlib import rcParams
-    from matplotlib.colors import to_rgba
     from matplotlib.image import imsave
 
     fig.set_dpi(dpi)
-    fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
-    bb = fig.get_tightbbox(renderer).padded(rcParams["savefig.pad_inches"])  # inches
-    img = np.asarray(renderer.buffer_rgba())
-    rows, cols_px = img.shape[:2]
-    w, h = int(bb.width * dpi), int(bb.height * dpi)  # savefig's size (truncated, as there)
-    x0, y0 = int(round(bb.x0 * dpi)), int(round(bb.y0 * dpi))  # the extent's corner, figure pixels from bottom left
-    out = np.empty((h, w, 4), np.uint8)
-    out[...] = np.round(np.array(to_rgba(fig.get_facecolor())) * 255).astype(np.uint8)
-    top = rows - (y0 + h)  # the first image row (rows count from the top) of the extent
-    src_r0, src_r1 = max(top, 0), min(top + h, rows)
-    src_c0, src_c1 = max(x0, 0), min(x0 + w, cols_px)
-    if src_r1 > src_r0 and src_c1 > src_c0:
-        out[src_r0 - top:src_r1 - top, src_c0 - x0:src_c1 - x0] = img[src_r0:src_r1, src_c0:src_c1]
+    bbox = fig.get_tightbbox(renderer).padded(rcParams["savefig.pad_inches"])
+    restore = _tight_bbox.adjust_bbox(fig, bbox, renderer, None)
+    try:
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.get_renderer().buffer_rgba()).copy()
+    finally:
+        restore()
     buf = io.BytesIO()
-    imsave(buf, out, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    imsave(buf, img, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return buf.getvalue()
 
 

@@ -112,6 +112,38 @@ def test_plot_run_writes_a_png(passing, tmp_path):
     assert [q.name for q in tmp_path.iterdir()] == ["plot.png"]  # no temporary left
 
 
+def test_plot_run_writes_nothing_when_told_not_to_keep_it(passing, tmp_path):
+    # the finalisation's keep: a signal came while the figure was drawn, its title's verdict no longer stands
+    _, cols, pred, tol, result = passing
+    p = tmp_path / "plot.png"
+    asked = []
+    assert plot_run(p, cols, pred, tol, result=result, keep=lambda: asked.append(1) or False) is False
+    assert asked == [1] and list(tmp_path.iterdir()) == []
+    assert plot_run(p, cols, pred, tol, result=result, keep=lambda: True) is True and p.exists()
+
+
+def test_the_png_is_savefigs_tight_png(passing):
+    # one layout pass fewer than savefig(bbox_inches="tight"), the same picture
+    import io
+
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from bench.report.plot import draw_run, figure
+
+    _, cols, pred, tol, result = passing
+    ours = Image.open(io.BytesIO(draw_run(cols, pred, tol, result=result)))
+    fig = figure(cols, pred, tol, result=result)
+    try:
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=110, format="png", bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    theirs = Image.open(io.BytesIO(buf.getvalue()))
+    assert ours.size == theirs.size and ours.mode == theirs.mode
+    assert np.array_equal(np.asarray(ours), np.asarray(theirs))  # pixel for pixel (only the zlib level differs)
+
+
 def test_moving_mean_is_centred_and_nan_aware():
     t = np.arange(10) * 1.0
     y = np.arange(10.0)
