@@ -5,6 +5,12 @@ Each sub-command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` an
 (``{"start_s": "--start"}``). Errors that a user can cause are :class:`bench.errors.BenchError`
 (and the dbc package's :class:`dbc.DbcError`); they become one line on stderr, the fields named by
 their flags, and exit status 2.
+
+A module is named after its command (``bench.cli.<NAME>``) and imports nothing heavy at its top:
+a command line that starts with a command loads only that module and builds only its parser, and
+``imu-bench --help`` reads every module's NAME and HELP without building any sub-command's
+arguments (tests/bench/test_startup_imports.py: no python-can, cantools or matplotlib for
+``--help``, ``oracle``, ``scenarios``, ``advise``). A new command is one line in COMMAND_MODULES.
 """
 
 from __future__ import annotations
