@@ -9,7 +9,6 @@ on stderr and exit status 2; library code raises, it never logs and continues.
 
 from __future__ import annotations
 
-import difflib
 import re
 from typing import Iterable, Mapping
 
@@ -57,6 +56,8 @@ class SocketCANUnavailable(BusError):
 def did_you_mean(word: str, choices: Iterable[str], cutoff: float = 0.6, *, quote: bool = True) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``choices`` (``x`` bare with ``quote=False``),
     or ``""`` when none is close."""
+    import difflib  # only on the error path
+
     close = difflib.get_close_matches(str(word), sorted(set(map(str, choices))), n=1, cutoff=cutoff)
     if not close:
         return ""
