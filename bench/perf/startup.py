@@ -37,22 +37,23 @@ CASE = "9 startup"
 # one instrumented run: the phases' wall times (the loop's from result.json), printed as JSON
 _SPLIT = r"""
 import json, sys, time
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 import bench.run.finalise as F
-spent = {"finalise_s": 0.0, "plot_s": 0.0}
+spent = {"finalise_s": 0.0, "plot_s": 0.0, "finalise_cpu_s": 0.0, "plot_cpu_s": 0.0}
 def timed(fn, key):
     def wrapper(*a, **kw):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             return fn(*a, **kw)
         finally:
-            spent[key] += time.perf_counter() - t
+            spent[key + "_s"] += time.perf_counter() - t
+            spent[key + "_cpu_s"] += time.process_time() - c
     return wrapper
-F.finalise = timed(F.finalise, "finalise_s")
-F.plot_run = timed(F.plot_run, "plot_s")
+F.finalise = timed(F.finalise, "finalise")
+F.plot_run = timed(F.plot_run, "plot")
 from bench.cli.main import main
 status = main(sys.argv[1:])
-spent["main_s"] = time.perf_counter() - t0
+spent["main_s"], spent["main_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
 print(json.dumps({"status": status, **spent}))
 """
 
@@ -92,7 +93,7 @@ def _split(cwd: Path) -> dict | None:
         loop = json.loads((out / "result.json").read_text())["run"]["wall_s"]
     except (ValueError, IndexError, KeyError, OSError):
         return None
-    return {"loop_s": float(loop), "finalise_s": doc["finalise_s"], "plot_s": doc["plot_s"], "main_s": doc["main_s"]}
+    return {"loop_s": float(loop), **{k: float(v) for k, v in doc.items() if k.endswith("_s")}}
 
 
 def startup_rows(quick: bool) -> list[dict]:
@@ -136,7 +137,9 @@ def startup_rows(quick: bool) -> list[dict]:
             startup = max(sp["main_s"] - sp["loop_s"] - sp["finalise_s"], 0.0)
             split = (f"split of one instrumented run ({sp['main_s'] + bare:.2f} s): startup and set-up "
                      f"{startup + bare:.2f} s (interpreter {bare:.2f} s), loop {sp['loop_s']:.2f} s, finalisation "
-                     f"{sp['finalise_s']:.2f} s of which plot {sp['plot_s']:.2f} s")
+                     f"{sp['finalise_s']:.2f} s of which plot {sp['plot_s']:.2f} s (matplotlib's import included); "
+                     f"CPU: process {sp['main_cpu_s']:.2f} s, finalisation {sp['finalise_cpu_s']:.2f} s, plot "
+                     f"{sp['plot_cpu_s']:.2f} s (CPU is less disturbed by a busy host than wall time)")
         rows.append(row(CASE, f"imu-bench run {SCENARIO}, whole process, plot included", best, "s",
                         "python -c pass", bare, better=LOWER, target=f"<= {TARGET_RUN_S:g} s", met=None if quick else best <= TARGET_RUN_S,
                         note=f"best of {n_run} processes; {split}; lower is better"))
