@@ -5,6 +5,12 @@ Each sub-command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` an
 (``{"start_s": "--start"}``). Errors that a user can cause are :class:`bench.errors.BenchError`
 (and the dbc package's :class:`dbc.DbcError`); they become one line on stderr, the fields named by
 their flags, and exit status 2.
+
+A module is named after its command (``bench.cli.<NAME>``) and imports nothing heavy at its top:
+a command line that starts with a command loads only that module and builds only its parser, and
+``imu-bench --help`` reads every module's NAME and HELP without building any sub-command's
+arguments (tests/bench/test_startup_imports.py: no python-can, cantools or matplotlib for
+``--help``, ``oracle``, ``scenarios``, ``advise``). A new command is one line in COMMAND_MODULES.
 """
 
 from __future__ import annotations
@@ -33,17 +39,32 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser. Given the command line ``argv``, only the sub-command it names is loaded and
+    built (``imu-bench oracle ...`` never imports, say, python-can for the bus flags of ``run``),
+    and a command line that names none (``--help``, a typo) gets every sub-command by NAME and
+    HELP only; without ``argv``, every sub-command with its arguments."""
     parser = program.Parser(prog="imu-bench", description="INS self-alignment test bench over CAN")
     program.add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=program.Parser)
     sub.required = True
-    for modname in COMMAND_MODULES:
-        mod = importlib.import_module(modname)
+    chosen = None if argv is None else _command_of(argv)
+    mods = None
+    if argv and argv[0] == chosen and f"bench.cli.{chosen}" in COMMAND_MODULES:  # a module is named after its command
+        mod = importlib.import_module(f"bench.cli.{chosen}")
+        mods = [mod] if mod.NAME == chosen else None
+    for mod in mods or (importlib.import_module(m) for m in COMMAND_MODULES):  # light: NAME, HELP
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if argv is None or mod.NAME == chosen:
+            mod.add_arguments(p)
         p.set_defaults(_run=mod.run, _flags=getattr(mod, "FLAGS", {}))
     return parser
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word that is not an option (the top-level
+    options, -h, --help and --version, take no value); None if it names none."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,8 +104,8 @@ def _main(argv: list[str] | None) -> int:
     import dbc
 
     program.silence_can_logger()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(words).parse_args(words)
     try:
         status = int(args._run(args) or 0)
         flush_stdout()  # stdout on a full disk or /dev/full: an error now, not a traceback at exit

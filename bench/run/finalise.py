@@ -37,7 +37,7 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     cols = timeline.columns()
     t = cols["t_s"]
     pred = tol = None
-    if len(t):
+    if len(t):  # evaluated once: the verdict and the validity take their rows from these
         pred = oracle.predict(scenario, t)
         tol = oracle.tolerance(scenario, t)
     write_timeline(out / "timeline.csv", cols, pred, tol)
@@ -81,7 +81,8 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
                          t_final_s=float(last.t_s) if last is not None else None, facts=facts,
                          # the oracle's own validity, at the final time only (rows just after the
                          # averaging starts would be flagged as unsettled: oracle.validity)
-                         model_notes=oracle.validity(scenario, [float(last.t_s)]) if last is not None else ())
+                         model_notes=_validity(oracle, scenario, float(last.t_s), t, pred, tol) if last is not None else (),
+                         at_timeline=(pred, tol) if len(t) else None)
         vd = v.to_dict()
         verdict, reasons = v.verdict, list(v.reasons)
         judgement = Judgement(v.false_alarm_rate, vd["thresholds"], vd["sensitivity"])
@@ -91,15 +92,26 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     if late:  # a signal during the finalisation: the run is interrupted, whatever the verdict would have been
         interrupted = late
         verdict, reasons = "interrupted", [f"run interrupted by {late} during finalisation"]
-    result = RunResult(
-        scenario=scenario.name, verdict=verdict, t_end_s=float(last.t_s) if last else 0.0,
-        alignment_state=align_state, truth=truth, estimate=estimate, error=error, predicted=predicted,
-        tolerance=tolerance, frames=frames, artifacts=_artifacts(out, opts), reasons=tuple(reasons), run=run_info,
-        dut_counters=dut_counts, states=tuple(StateChange(ts, s) for ts, s in monitor.states_seen),
-        judgement=judgement)
+
+    def result_of(verdict, reasons) -> RunResult:
+        return RunResult(
+            scenario=scenario.name, verdict=verdict, t_end_s=float(last.t_s) if last else 0.0,
+            alignment_state=align_state, truth=truth, estimate=estimate, error=error, predicted=predicted,
+            tolerance=tolerance, frames=frames, artifacts=_artifacts(out, opts), reasons=tuple(reasons), run=run_info,
+            dut_counters=dut_counts, states=tuple(StateChange(ts, s) for ts, s in monitor.states_seen),
+            judgement=judgement)
+
+    result = result_of(verdict, reasons)
     if opts.plot and not getattr(opts, "results_only", False) and len(t) and not (interrupted or signal_caught()):  # a signal: no slow plot, finish now
+        # written only if no signal came while it was drawn: its title states the verdict
         plot_run(out / "plot.png", cols, pred, tol, title=f"{scenario.name}: alignment errors (estimate minus truth)",
-                 marks=oracle.paper_marks(scenario), result=result.to_json())  # after the verdict: in the title
+                 marks=oracle.paper_marks(scenario), result=result.to_json(),  # after the verdict: in the title
+                 keep=lambda: not signal_caught())
+    late = None if interrupted else signal_caught()
+    if late:  # a signal while the plot was drawn (or skipped): interrupted, as above
+        interrupted = late
+        verdict, reasons = "interrupted", [f"run interrupted by {late} during finalisation"]
+        result = result_of(verdict, reasons)
     # commit order: result.json, then the manifest last (both atomic). A signal from here on is
     # after the decision: the files agree ("complete") and the command exits with the verdict.
     write_json(out / "result.json", result.to_json())
@@ -108,6 +120,16 @@ def finalise(scenario, contract, out: Path, opts: RunOptions, manifest, monitor,
     if interrupted:
         raise RunInterrupted(interrupted, out)
     return result
+
+
+def _validity(oracle, scenario, t_last: float, t, pred, tol) -> tuple[str, ...]:
+    """``oracle.validity(scenario, [t_last])``, from the timeline's last row where that is t_last."""
+    if pred is not None and len(t) and float(t[-1]) == t_last:
+        from bench.oracle.prediction import take_rows
+
+        last = slice(-1, None)
+        return oracle.validity(scenario, [t_last], pred=take_rows(pred, last), tol=take_rows(tol, last))
+    return oracle.validity(scenario, [t_last])
 
 
 def _artifacts(out: Path, opts: RunOptions) -> Artifacts:
