@@ -8,9 +8,12 @@ same bytes as ``cantools`` for every message.
 Fast paths (the bench checks every frame twice, in the DUT and in its monitor; the generated code is in
 :mod:`dbc.compiled`): each message
 gets a decoder and an encoder generated once from its signal table (straight-line Python, no
-per-signal loop), and a CRC unrolled over its payload bytes (P11: two bytes per table lookup;
-P05: ``binascii.crc_hqx``, the C implementation of the same CRC-16, verified against
-:func:`dbc.crc.crc16_ccitt_false` at import). The generated encoder only takes values it can
+per-signal loop), a CRC unrolled over its payload bytes (P11: one position-table lookup per
+byte; P05: ``binascii.crc_hqx``, the C implementation of the same CRC-16, verified against
+:func:`dbc.crc.crc16_ccitt_false` at import), and one generated check per message that does
+length, CRC, counter and decoding in one call (:meth:`Checker.check`; :meth:`Checker.check_raw`
+leaves the decoding to the caller). :meth:`Checker.check_reference` is the step-by-step check
+the generated ones must agree with. The generated encoder only takes values it can
 encode exactly as the reference loop would; anything else (a missing signal, a value out of
 range, a non-integer for an integer signal, NaN) goes to the reference loop, which raises the
 precise :class:`~dbc.errors.EncodeError`. tests/bench/test_perf.py checks the fast paths
@@ -24,7 +27,7 @@ from typing import TYPE_CHECKING, Mapping
 
 import can
 
-from dbc.compiled import Compiled, FrameData, decode_signals  # noqa: F401 - decode_signals: the reference decoder
+from dbc.compiled import Compiled, FrameData, decode_signals, gen_check, gen_extract  # noqa: F401 - decode_signals: the reference decoder
 from dbc.errors import EncodeError
 
 if TYPE_CHECKING:
@@ -164,6 +167,8 @@ class Encoder:
 _OK, _OK_SOME_LOST, _INITIAL, _REPEATED, _WRONG_SEQUENCE, _BAD_CRC, _WRONG_LENGTH, _UNKNOWN_ID, _ERROR_FRAME, \
     _REMOTE_FRAME = (Status.OK, Status.OK_SOME_LOST, Status.INITIAL, Status.REPEATED, Status.WRONG_SEQUENCE,
                      Status.BAD_CRC, Status.WRONG_LENGTH, Status.UNKNOWN_ID, Status.ERROR_FRAME, Status.REMOTE_FRAME)
+_ERROR_RAW = (_ERROR_FRAME, None, None, None, 0)
+_UNKNOWN_RAW = (_UNKNOWN_ID, None, None, None, 0)
 
 
 class Checker:
@@ -179,7 +184,13 @@ class Checker:
         self._by_id = {(c.spec.frame_id, c.spec.is_extended_id): c for c in compiled}
         self._std = {c.spec.frame_id: c for c in compiled if not c.spec.is_extended_id}
         self._ext = {c.spec.frame_id: c for c in compiled if c.spec.is_extended_id}
-        self._last: dict[str, int] = {}
+        self._by_name = {c.name: c for c in compiled}
+        self._last: dict[str, int] = {}  # never rebound: the generated checks hold it
+        st = {s.name: s for s in Status}
+        self._std_fn = {i: gen_check(c, st, Check, self._last, False) for i, c in self._std.items()}
+        self._ext_fn = {i: gen_check(c, st, Check, self._last, False) for i, c in self._ext.items()}
+        self._std_raw = {i: gen_check(c, st, Check, self._last, True) for i, c in self._std.items()}
+        self._ext_raw = {i: gen_check(c, st, Check, self._last, True) for i, c in self._ext.items()}
 
     def reset(self, name: str | None = None) -> None:
         if name is None:
@@ -188,6 +199,40 @@ class Checker:
             self._last.pop(name, None)
 
     def check(self, frame: can.Message) -> Check:
+        """The frame's status (and signals, counter, frames lost): :meth:`check_reference`'s result,
+        by the message's generated check (:func:`dbc.compiled.gen_check`)."""
+        if frame.is_error_frame:
+            return Check(_ERROR_FRAME)
+        f = (self._ext_fn if frame.is_extended_id else self._std_fn).get(frame.arbitration_id)
+        if f is None:
+            return Check(_UNKNOWN_ID)
+        return f(frame)
+
+    def check_raw(self, frame: can.Message) -> tuple:
+        """:meth:`check` without building the result: ``(status, compiled, raw, counter, lost)``.
+
+        ``compiled`` is the message's :class:`~dbc.compiled.Compiled` (None for error frames and
+        unknown IDs), ``raw`` the payload as an int when the CRC and length were good (else None;
+        ``compiled.decode(raw)`` gives the signals), ``counter`` the E2E counter then. The counter
+        state is the same as :meth:`check`'s: the two may be mixed on one checker.
+        """
+        if frame.is_error_frame:
+            return _ERROR_RAW
+        f = (self._ext_raw if frame.is_extended_id else self._std_raw).get(frame.arbitration_id)
+        if f is None:
+            return _UNKNOWN_RAW
+        return f(frame)
+
+    def compiled(self, name: str) -> Compiled:
+        """The fast-path tables of one message (KeyError for a name not in the contract)."""
+        return self._by_name[name]
+
+    def extractor(self, name: str, signals: tuple[str, ...]):
+        """``raw -> (value, ...)`` of the given payload signals of message ``name`` (as ``decode`` gives them)."""
+        return gen_extract(self._by_name[name], tuple(signals))
+
+    def check_reference(self, frame: can.Message) -> Check:
+        """The straightforward check, step by step (what the generated checks must give)."""
         if frame.is_error_frame:
             return Check(_ERROR_FRAME)
         c = (self._ext if frame.is_extended_id else self._std).get(frame.arbitration_id)
@@ -200,10 +245,10 @@ class Checker:
         if data is None or len(data) != c.length or bool(frame.is_fd) is not c.is_fd:
             return Check(_WRONG_LENGTH, spec)
         raw = int.from_bytes(data, "little")
-        if c.crc(data) != (raw >> c.crc_shift) & c.crc_mask:
+        if c.crc_reference(data) != (raw >> c.crc_shift) & c.crc_mask:
             return Check(_BAD_CRC, spec)
         counter = (raw >> c.counter_shift) & c.counter_mask
-        signals = c.decode(raw)
+        signals = decode_signals(c, raw)
         if counter >= c.modulus:
             return Check(_WRONG_SEQUENCE, spec, signals, counter)
         name = c.name

@@ -1,9 +1,11 @@
 """The fast path of the codec: per-message code generated once from the signal table.
 
 Each message gets a decoder and an encoder generated as straight-line Python (no per-signal
-loop) and a CRC unrolled over its payload bytes (P11: two bytes per table lookup; P05:
-``binascii.crc_hqx``, the C implementation of the same CRC-16). The reference loops
-(:meth:`Compiled.encode_reference`, :func:`decode_signals`, :meth:`Compiled.crc_reference`)
+loop) and a CRC unrolled over its payload bytes (P11: one position-table lookup per byte, the
+lookups independent of each other, as the CRC is linear; P05: ``binascii.crc_hqx``, the C
+implementation of the same CRC-16); :func:`gen_check` folds length, CRC, counter and decoding of
+one message into one function of the frame. The reference loops (:meth:`Compiled.encode_reference`,
+:func:`decode_signals`, :meth:`Compiled.crc_reference`, :meth:`dbc.codec.Checker.check_reference`)
 define what the generated code must give; :mod:`dbc.codec` uses both.
 """
 
@@ -25,16 +27,21 @@ __all__ = ["Compiled", "FrameData", "decode_signals"]
 # init 0xFFFF it is CRC-16/CCITT-FALSE, the P05 CRC. Use it only if it agrees with dbc.crc.
 _HQX_IS_CCITT_FALSE = all(
     binascii.crc_hqx(v, 0xFFFF) == crc16_ccitt_false(v) for v in (b"123456789", bytes(range(256)), b"\xff" * 33))
-_PAIR_TABLE: tuple[int, ...] | None = None
+_POSITION_TABLES: list[tuple[int, ...]] = []
 
 
-def _pair_table() -> tuple[int, ...]:
-    """``t2[(x << 8) | b] == t[t[x] ^ b]``: two bytes of the table-driven CRC-8 per lookup."""
-    global _PAIR_TABLE
-    if _PAIR_TABLE is None:
-        t = J1850_TABLE
-        _PAIR_TABLE = tuple(t[t[x] ^ b] for x in range(256) for b in range(256))
-    return _PAIR_TABLE
+def _position_table(m: int) -> tuple[int, ...]:
+    """``t[b]``: the CRC-8 (init 0) of byte b followed by m zero bytes, i.e. the table applied m + 1 times.
+
+    The table-driven CRC is linear over GF(2) (``T[a ^ b] == T[a] ^ T[b]``), so the CRC of a body
+    from a start value is ``T^n(start)`` xor the position tables of its bytes: one lookup per
+    byte, with no dependency between the lookups.
+    """
+    t = J1850_TABLE
+    while len(_POSITION_TABLES) <= m:
+        prev = _POSITION_TABLES[-1] if _POSITION_TABLES else tuple(range(256))
+        _POSITION_TABLES.append(tuple(t[v] for v in prev))
+    return _POSITION_TABLES[m]
 
 
 def _literal(v) -> str | None:
@@ -51,47 +58,66 @@ def _compile(src: str, name: str, namespace: dict):
     return namespace[name]
 
 
-def _gen_crc(c: "Compiled"):
-    """The payload CRC of one message, unrolled over its byte positions; None: use the profile's."""
+def _crc_source(c: "Compiled") -> tuple[list[str], dict] | None:
+    """Statements that set ``c`` to the payload CRC of ``d``, unrolled over the byte positions, and
+    the names they use; None: the profile's own function must compute it."""
     body = c.body_idx
     if c.p11_pre is not None:
-        t = J1850_TABLE
-        if not body:
-            pre = c.p11_pre
-            return lambda d: pre
-        lines = ["def crc(d, T2=T2, T=T):"]
-        state = str(c.p11_pre)
-        for j in range(0, len(body) - 1, 2):
-            lines.append(f"    c = T2[(({state} ^ d[{body[j]}]) << 8) | d[{body[j + 1]}]]")
-            state = "c"
-        if len(body) % 2:
-            lines.append(f"    c = T[{state} ^ d[{body[-1]}]]")
-        lines.append("    return c")
-        return _compile("\n".join(lines) + "\n", "crc", {"T2": _pair_table(), "T": t})
+        z = c.p11_pre
+        for _ in body:
+            z = J1850_TABLE[z]  # the start value through the body's length of zero bytes
+        n = len(body)
+        terms = [str(z)] + [f"P{n - 1 - j}[d[{i}]]" for j, i in enumerate(body)]
+        return ["c = " + " ^ ".join(terms)], {f"P{m}": _position_table(m) for m in range(n)}
     if c.profile_name == "P05" and _HQX_IS_CCITT_FALSE:
         did = bytes((c.data_id & 0xFF, (c.data_id >> 8) & 0xFF))
         cb, n = c.crc_byte, c.crc_len
         inner = f"h(d[{cb + n}:], h(d[:{cb}], 0xFFFF))" if cb else f"h(d[{n}:], 0xFFFF)"
-        return _compile(f"def crc(d, h=h, DID=DID):\n    return h(DID, {inner})\n", "crc",
-                        {"h": binascii.crc_hqx, "DID": did})
+        return [f"c = h(DID, {inner})"], {"h": binascii.crc_hqx, "DID": did}
     return None
+
+
+def _gen_crc(c: "Compiled"):
+    """The payload CRC of one message, unrolled over its byte positions; None: use the profile's."""
+    src = _crc_source(c)
+    if src is None:
+        return None
+    lines, ns = src
+    head = "def crc(d" + "".join(f", {k}={k}" for k in ns) + "):"
+    return _compile("\n    ".join([head, *lines, "return c"]) + "\n", "crc", dict(ns))
+
+
+def _field_expr(start, mask, signed, length, scale, offset, is_int) -> str | None:
+    """The decoding expression of one field of ``raw`` (the reference loop's arithmetic, in order)."""
+    x = f"((raw >> {start}) & {mask})" if start else f"(raw & {mask})"
+    if signed:
+        h = 1 << (length - 1)
+        x = f"(({x} ^ {h}) - {h})"  # two's complement sign extension
+    if not is_int:
+        s, o = _literal(scale), _literal(offset)
+        if s is None or o is None:
+            return None
+        x = f"{x} * {s} + {o}"
+    return x
+
+
+def _decode_display(fields) -> str | None:
+    """``{signal: expression of raw, ...}`` as one dict display; None if a number cannot be inlined."""
+    items = []
+    for (sname, start, mask, signed, length, scale, offset, is_int, *_rest) in fields:
+        x = _field_expr(start, mask, signed, length, scale, offset, is_int)
+        if x is None:
+            return None
+        items.append(f"{sname!r}: {x}")
+    return "{" + ", ".join(items) + "}"
 
 
 def _gen_decoder(fields):
     """``raw -> {signal: value}`` as one dict display; None if a number cannot be inlined."""
-    items = []
-    for (sname, start, mask, signed, length, scale, offset, is_int, *_rest) in fields:
-        x = f"((raw >> {start}) & {mask})" if start else f"(raw & {mask})"
-        if signed:
-            h = 1 << (length - 1)
-            x = f"(({x} ^ {h}) - {h})"  # two's complement sign extension
-        if not is_int:
-            s, o = _literal(scale), _literal(offset)
-            if s is None or o is None:
-                return None
-            x = f"{x} * {s} + {o}"
-        items.append(f"{sname!r}: {x}")
-    return _compile("def decode(raw):\n    return {" + ", ".join(items) + "}\n", "decode", {})
+    display = _decode_display(fields)
+    if display is None:
+        return None
+    return _compile(f"def decode(raw):\n    return {display}\n", "decode", {})
 
 
 def _gen_encoder(fields):
@@ -235,3 +261,76 @@ def decode_signals(c: Compiled, raw: int) -> dict:
             v -= 1 << length
         out[sname] = v if is_int else v * scale + offset
     return out
+
+
+def gen_check(c: Compiled, status, check_cls, last: dict, raw_result: bool):
+    """The whole receive check of one message as one generated function of the frame.
+
+    ``status`` maps the names OK, OK_SOME_LOST, INITIAL, REPEATED, WRONG_SEQUENCE, BAD_CRC,
+    WRONG_LENGTH and REMOTE_FRAME to :class:`dbc.codec.Status` members; ``last`` is the checker's
+    counter state (message name -> last counter), shared by all its messages. The steps and their
+    order are :meth:`dbc.codec.Checker.check_reference`'s, with the CRC unrolled, the signal table
+    inlined and every constant of the message folded in. ``raw_result``: return ``(status,
+    compiled, raw payload int or None, counter or None, lost)`` instead of a
+    :class:`dbc.codec.Check` (the signals are then not decoded: ``compiled.decode(raw)``).
+    """
+    ns = {"L": last, "S": c.spec, "C": c, "K": check_cls, "fb": int.from_bytes, "NAME": c.name,
+          "DEC": c.decode, "CRC": c.crc}
+    ns.update({k: v for k, v in status.items()})
+    crc = _crc_source(c)
+    if crc is None:
+        crc_lines = ["c = CRC(d)"]
+    else:
+        crc_lines, more = crc
+        ns.update(more)
+    display = _decode_display(c.fields)
+    decode = display if display is not None else "DEC(raw)"
+
+    def ret(st: str, signals: bool = False, lost: str = "0") -> str:
+        if raw_result:
+            return f"return ({st}, C, {'raw' if signals else 'None'}, {'counter' if signals else 'None'}, {lost})"
+        if not signals:
+            return f"return K({st}, S)"
+        return f"return K({st}, S, sig, counter{'' if lost == '0' else ', ' + lost})"
+
+    fd_bad = "not frame.is_fd" if c.is_fd else "frame.is_fd"
+    crc_val = f"(raw >> {c.crc_shift}) & {c.crc_mask}" if c.crc_shift else f"raw & {c.crc_mask}"
+    counter = f"(raw >> {c.counter_shift}) & {c.counter_mask}" if c.counter_shift else f"raw & {c.counter_mask}"
+    mod = c.modulus
+    body = [
+        "if frame.is_remote_frame:", "    " + ret("REMOTE_FRAME"),
+        "d = frame.data",
+        f"if d is None or len(d) != {c.length} or {fd_bad}:", "    " + ret("WRONG_LENGTH"),
+        "raw = fb(d, 'little')",
+        *crc_lines,
+        f"if c != {crc_val}:", "    " + ret("BAD_CRC"),
+        f"counter = {counter}",
+    ]
+    if not raw_result:
+        body.append(f"sig = {decode}")
+    body += [
+        f"if counter >= {mod}:", "    " + ret("WRONG_SEQUENCE", True),
+        "last = L.get(NAME)",
+        "L[NAME] = counter",
+        "if last is None:", "    " + ret("INITIAL", True),
+        f"delta = (counter - last) % {mod}",
+        "if delta == 1:", "    " + ret("OK", True),
+        "if delta == 0:", "    " + ret("REPEATED", True),
+        f"if delta <= {int(c.spec.e2e.max_delta_counter)}:", "    " + ret("OK_SOME_LOST", True, "delta - 1"),
+        ret("WRONG_SEQUENCE", True, "delta - 1"),
+    ]
+    head = "def check(frame" + "".join(f", {k}={k}" for k in ns) + "):"
+    return _compile("\n    ".join([head, *body]) + "\n", "check", ns)
+
+
+def gen_extract(c: Compiled, names: tuple[str, ...]):
+    """``raw -> (value of each of names, ...)``: the decoder's arithmetic for just those signals."""
+    by_name = {f[0]: f for f in c.fields}
+    exprs = []
+    for n in names:
+        sname, start, mask, signed, length, scale, offset, is_int, *_rest = by_name[n]  # KeyError: not a payload signal
+        x = _field_expr(start, mask, signed, length, scale, offset, is_int)
+        if x is None:
+            return lambda raw, _c=c, _n=names: tuple(decode_signals(_c, raw)[k] for k in _n)
+        exprs.append(x)
+    return _compile(f"def extract(raw):\n    return ({', '.join(exprs)},)\n", "extract", {})
