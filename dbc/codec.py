@@ -223,6 +223,14 @@ class Checker:
             return _UNKNOWN_RAW
         return f(frame)
 
+    def raw_checks(self) -> tuple[dict, dict]:
+        """The generated checks behind :meth:`check_raw`, by frame ID: (standard IDs, extended IDs).
+
+        For a receiver that dispatches itself: ``f = raw_checks()[frame.is_extended_id].get(id)``
+        after testing ``frame.is_error_frame``; ``f(frame)`` is :meth:`check_raw`'s result.
+        """
+        return self._std_raw, self._ext_raw
+
     def compiled(self, name: str) -> Compiled:
         """The fast-path tables of one message (KeyError for a name not in the contract)."""
         return self._by_name[name]

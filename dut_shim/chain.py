@@ -1,6 +1,7 @@
 """The DUT shim's sample chain: from assembled IMU samples to readings the alignment uses.
 
-The 16-bit ``SampleCounter`` is unwrapped into the sample index k; increments are rolling-count
+The frames of one sample are assembled (``_assemble``, from each frame's raw payload); the
+16-bit ``SampleCounter`` is unwrapped into the sample index k; increments are rolling-count
 differences times the configured weights; lost samples within tolerance are bridged; a gap
 larger than the receive time allows is a counter jump; readings that arrive while the IMU
 stream is not VALID are held. See the module docstring of :mod:`dut_shim.shim` and README.md.
@@ -47,6 +48,53 @@ class SampleChain:
         self._held: list[Reading] = []
         if getattr(self, "_stripper", None) is not None:
             self._stripper.reset()
+
+    def _assemble(self, plan, got: tuple, now_s: float) -> None:
+        """Collect one usable frame of stream imu_sample into the sample with its SampleCounter.
+
+        ``plan`` is the message's entry of ``_imu_plan``, ``got`` its extracted (SampleCounter,
+        slot values...). The sample being assembled is kept in ``_cur`` (the in-order fast path,
+        inlined in ``on_frame`` for all but a sample's last frame); samples whose frames
+        interleave wait in ``_assembly`` (at most three; older ones can no longer complete).
+        """
+        bit, pairs, _ = plan
+        s = got[0]
+        cur = self._cur
+        if cur is None or cur[3] != s:
+            asm = self._assembly
+            if cur is not None:
+                asm[cur[3]] = cur
+            cur = asm.pop(s, None)
+            if cur is None:
+                cur = [0, [None] * 6, False, s]
+            while len(asm) >= 3:  # keep the newest few: the oldest will never complete
+                del asm[next(iter(asm))]
+                self.counters["imu_samples_incomplete"] += 1
+            self._cur = cur
+        vals = cur[1]
+        if cur[0] & bit:
+            for i, j in pairs:
+                if vals[i] != got[j]:
+                    cur[2] = True  # two different frames for one message: the sample is void
+                    self.counters["conflicting_frames"] += 1
+                    break
+            return
+        mask = cur[0] = cur[0] | bit
+        for i, j in pairs:
+            vals[i] = got[j]
+        if mask == self._full_mask:
+            self._cur = None
+            asm = self._assembly
+            if asm:  # older incomplete samples can no longer complete in order: drop them
+                for old in [o for o in asm if (s - o) & 0xFFFF < 32768]:
+                    del asm[old]
+                    self.counters["imu_samples_incomplete"] += 1
+            if cur[2]:
+                self.counters["imu_samples_incomplete"] += 1
+                self._mon_imu.record_error()
+                return
+            self.counters["imu_samples_complete"] += 1
+            self._on_sample(s, vals, now_s)
 
     def _epoch_index(self, s: int) -> int:
         """Absolute sample index for a fresh reference: the 65536-epoch from the status TimeTag."""

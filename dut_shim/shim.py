@@ -108,6 +108,7 @@ class Shim(SampleChain, Publisher):
         self._check_contract(contract)
         self._checker = contract.checker()
         self._check = self._checker.check
+        self._raw_std, self._raw_ext = self._checker.raw_checks()
         self._encoder = contract.encoder()
         self.dt = config.sample_period_s
         f = config.faults
@@ -144,6 +145,14 @@ class Shim(SampleChain, Publisher):
             slots = tuple((s, SAMPLE_SIGNALS.index(s)) for s in spec.payload_signals if s in SAMPLE_SIGNALS)
             self._imu_tables[spec.name] = (1 << i, slots)
         self._full_mask = (1 << len(self._imu_tables)) - 1
+        # the receive path's plan per message (keyed by the checker's Compiled): its bit in the
+        # sample's mask, ((slot, position in the extracted tuple), ...) and the generated extractor
+        # of (SampleCounter, slot signals...) from the raw payload
+        self._imu_plan: dict = {}
+        for name, (bit, slots) in self._imu_tables.items():
+            extract = self._checker.extractor(name, ("SampleCounter",) + tuple(n for n, _ in slots))
+            pairs = tuple((i, j + 1) for j, (_, i) in enumerate(slots))
+            self._imu_plan[self._checker.compiled(name)] = (bit, pairs, extract)
         self._assembly: dict[int, list] = {}
         self._cur: list | None = None  # [mask, values, void, SampleCounter] of the sample in assembly
         # publishing
@@ -258,37 +267,52 @@ class Shim(SampleChain, Publisher):
         """Check one received frame and use it if it is good; never raises on any frame."""
         c = self.counters
         c["frames_received"] += 1
-        try:
-            r = self._check(frame)
+        try:  # dbc.Checker.check_raw, dispatched here
+            if frame.is_error_frame:
+                c["error_frames"] += 1
+                return
+            f = (self._raw_ext if frame.is_extended_id else self._raw_std).get(frame.arbitration_id)
+            if f is None:
+                c["unknown_ids"] += 1
+                return
+            st, comp, raw, _, lost = f(frame)
         except Exception as err:  # a frame the codec cannot even look at: discard it, keep the reason
             c["undecodable"] += 1
             self.last_decode_error = f"{type(err).__name__}: {err}"
             return
-        st = r.status
         if st is _OK or st is _INITIAL or st is _OK_SOME_LOST:  # dbc.USABLE, without Enum hashing
-            spec = r.spec
-            table = self._imu_tables.get(spec.name)
+            plan = self._imu_plan.get(comp)
             if st is _OK_SOME_LOST:
-                c["e2e_frames_lost"] += r.lost
-            if table is not None:
+                c["e2e_frames_lost"] += lost
+            if plan is not None:
                 c["imu_frames"] += 1
-                self._assemble(table, r.signals, now_s)
-            elif spec.stream == IMU_STATUS:
+                bit, pairs, extract = plan
+                got = extract(raw)
+                cur = self._cur
+                # the in-order case inline: this sample's next frame, not its last
+                if cur is not None and cur[3] == got[0] and not cur[0] & bit and cur[0] | bit != self._full_mask:
+                    cur[0] |= bit
+                    vals = cur[1]
+                    for i, j in pairs:
+                        vals[i] = got[j]
+                    return
+                self._assemble(plan, got, now_s)
+            elif comp.spec.stream == IMU_STATUS:
                 c["status_frames"] += 1
-                self._on_status(r.signals, now_s)
+                self._on_status(comp.decode(raw), now_s)
             else:
                 c["other_frames"] += 1
             return
         if st is _BAD_CRC or st is _WRONG_LENGTH:
             c["crc_errors" if st is _BAD_CRC else "length_errors"] += 1
-            stream = r.spec.stream
+            stream = comp.spec.stream
             if stream == IMU_SAMPLE:
                 self._mon_imu.record_error()
             elif stream == IMU_STATUS:
                 self._mon_status.record_error()
         elif st is _REPEATED or st is _WRONG_SEQUENCE:
             c["repeated_frames" if st is _REPEATED else "counter_errors"] += 1
-            stream = r.spec.stream
+            stream = comp.spec.stream
             if stream == IMU_SAMPLE:
                 self._mon_imu.record_other()
             elif stream == IMU_STATUS:
@@ -318,49 +342,6 @@ class Shim(SampleChain, Publisher):
             self._last_fault_event_s = now_s
             if self.alignment.state is not AlignState.FAULT:
                 self._enter_fault(bad)
-
-    def _assemble(self, table, sig: dict, now_s: float) -> None:
-        """Collect one usable frame of stream imu_sample into the sample with its SampleCounter.
-
-        The sample being assembled is kept in ``_cur`` (the in-order fast path); samples whose
-        frames interleave wait in ``_assembly`` (at most three; older ones can no longer complete).
-        """
-        s = sig["SampleCounter"]
-        bit, slots = table
-        cur = self._cur
-        if cur is None or cur[3] != s:
-            asm = self._assembly
-            if cur is not None:
-                asm[cur[3]] = cur
-            cur = asm.pop(s, None)
-            if cur is None:
-                cur = [0, [None] * 6, False, s]
-            while len(asm) >= 3:  # keep the newest few: the oldest will never complete
-                del asm[next(iter(asm))]
-                self.counters["imu_samples_incomplete"] += 1
-            self._cur = cur
-        vals = cur[1]
-        if cur[0] & bit:
-            if any(vals[i] != sig[n] for n, i in slots):
-                cur[2] = True  # two different frames for one message: the sample is void
-                self.counters["conflicting_frames"] += 1
-            return
-        cur[0] |= bit
-        for n, i in slots:
-            vals[i] = sig[n]
-        if cur[0] == self._full_mask:
-            self._cur = None
-            asm = self._assembly
-            if asm:  # older incomplete samples can no longer complete in order: drop them
-                for old in [o for o in asm if (s - o) & 0xFFFF < 32768]:
-                    del asm[old]
-                    self.counters["imu_samples_incomplete"] += 1
-            if cur[2]:
-                self.counters["imu_samples_incomplete"] += 1
-                self._mon_imu.record_error()
-                return
-            self.counters["imu_samples_complete"] += 1
-            self._on_sample(s, vals, now_s)
 
     # -------------------------------------------------------------------- tick
     def tick(self, now_s: float) -> list[can.Message]:
