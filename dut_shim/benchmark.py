@@ -7,7 +7,9 @@ shim then processes them in lock-step (``on_frame`` for every frame, ``tick`` on
 through WAIT, COARSE and FINE. The baseline is the wire codec's own check/decode of the *same*
 frames, measured in the same run, so the ratio says what the shim adds on top of decoding.
 Each figure is the best of several repeats (the least disturbed by other load on the machine).
-Target: <= 30 us per IMU sample in the classic layout (>= 33,000 samples/s).
+Target: <= 20 us per IMU sample in the classic layout (>= 50,000 samples/s): half of the 40 us
+per sample that the lock-step loop's target of 250x real time leaves at 100 Hz (issue 19; it was
+30 us, issue 4); the other half is the emulator's, the transport's, the monitor's and the recorder's.
 
     python -m dut_shim.benchmark --modes [--quick]
 
@@ -29,7 +31,10 @@ from dut_shim.config import AlignmentConfig, ShimConfig, ThermalConfig
 from dut_shim.constants import OMEGA_IE, gravity
 from dut_shim.shim import Shim
 
-TARGET_US = 30.0
+TARGET_US = 20.0
+TARGET_WHY = ("half of the 40 us per sample that 250x real time leaves at 100 Hz (issue 19): the DUT is one of "
+              "the two receivers that check every frame and also aligns and publishes; the other half is for "
+              "the emulator, the transport, the bench's monitor and the recorder")
 RATE_HZ = 100.0
 LAT = math.radians(36.37)
 GYRO_WEIGHT = 1e-8

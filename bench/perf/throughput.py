@@ -5,9 +5,11 @@
    back from its recording, encoded with cantools (``Message.encode``) and passed through
    python-can's virtual bus (``send`` + ``recv``), nothing else;
 2. the codec: frames/s of encode-with-E2E and of decode-and-check against plain cantools
-   ``Message.encode`` and ``Message.decode`` of the same messages;
+   ``Message.encode`` and ``Message.decode`` of the same messages, the generated check against
+   the step-by-step ``Checker.check_reference``, and the check without decoding (``check_raw``,
+   what the DUT uses);
 3. the DUT shim: microseconds per IMU sample against the codec's check of the same frames
-   (``dut_shim.benchmark``);
+   (``dut_shim.benchmark``), with the target its share of the loop's 250x budget;
 
 and the emulator's benchmark (issue 3: sample generation, lock-step transmitter).
 """
@@ -142,15 +144,34 @@ def codec_rows(quick: bool) -> list[dict]:
             for f, cm in zip(frames, cms * n_samples):
                 cm.decode(f.data)
 
+        def ours_check_raw():
+            check = c.checker().check_raw
+            for f in frames:
+                check(f)
+
+        def reference_check():
+            check = c.checker().check_reference
+            for f in frames:
+                check(f)
+
         t_enc, t_ct_enc = best_wall_s(ours_encode, repeats), best_wall_s(cantools_encode, repeats)
         t_chk, t_ct_dec = best_wall_s(ours_check, repeats), best_wall_s(cantools_decode, repeats)
+        t_raw, t_ref = best_wall_s(ours_check_raw, repeats), best_wall_s(reference_check, repeats)
         what = f"{layout}, the {len(names)} imu_sample message{'s' if len(names) > 1 else ''}"
+        us = lambda t: f"{t / nf * 1e6:.2f} us/frame"  # noqa: E731 - the per-frame figure of a note
         rows.append(row("2 codec", f"encode with E2E counter and CRC, {what}", nf / t_enc, "frames/s",
                          "cantools Message.encode, same messages (counter and CRC as plain signals)", nf / t_ct_enc,
                          note=f"dbc Encoder.encode_bytes, {n_samples} samples, best of {repeats}"))
         rows.append(row("2 codec", f"decode and check (CRC, counter, length), {what}", nf / t_chk, "frames/s",
                          "cantools Message.decode, same frames (no check)", nf / t_ct_dec,
-                         note=f"dbc Checker.check, {n_samples} samples, best of {repeats}"))
+                         note=f"dbc Checker.check (generated per message), {us(t_chk)} against {us(t_ct_dec)}; "
+                              f"{n_samples} samples, best of {repeats}"))
+        rows.append(row("2 codec", f"decode and check, generated against step by step, {what}", nf / t_chk,
+                         "frames/s", "dbc Checker.check_reference, same frames (the reference loops, one step at a time)",
+                         nf / t_ref, note=f"{us(t_chk)} against {us(t_ref)}"))
+        rows.append(row("2 codec", f"check without decoding (the DUT's receive path), {what}", nf / t_raw, "frames/s",
+                         "cantools Message.decode, same frames (no check)", nf / t_ct_dec,
+                         note=f"dbc Checker.check_raw, {us(t_raw)} against {us(t_ct_dec)}"))
     return rows
 
 
@@ -169,7 +190,8 @@ def shim_rows(quick: bool) -> list[dict]:
         rows.append(row("3 DUT shim", f"receive + check + align{' + publish' if publishing else ''}, {layout}",
                          r["value"], "us/sample", "dbc codec's check of the same frames", r["baseline"],
                          better=LOWER, target=f"<= {benchmark.TARGET_US:g} us" if headline else "", met=met,
-                         note="dut_shim.benchmark, stationary IMU at 100 Hz through WAIT, COARSE and FINE"))
+                         note="dut_shim.benchmark, stationary IMU at 100 Hz through WAIT, COARSE and FINE"
+                              + (f"; target: {benchmark.TARGET_WHY}" if headline else "")))
     return rows
 
 

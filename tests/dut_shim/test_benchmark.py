@@ -1,6 +1,6 @@
 """The benchmark command reports figures with a same-run baseline (no timing is asserted)."""
 
-from dut_shim.benchmark import main, run_benchmark
+from dut_shim.benchmark import TARGET_US, main, run_benchmark
 
 
 def test_rows_have_value_baseline_and_ratio():
@@ -17,4 +17,4 @@ def test_rows_have_value_baseline_and_ratio():
 def test_command_prints_the_classic_verdict(capsys):
     assert main(["--quick"]) == 0
     out = capsys.readouterr().out
-    assert "dut_shim.classic.us_per_sample" in out and "target of 30 us" in out
+    assert "dut_shim.classic.us_per_sample" in out and f"target of {TARGET_US:g} us" in out
