@@ -83,6 +83,9 @@ class AlignState(enum.IntEnum):
     FAULT = 4
 
 
+_FINE, _ALIGNED = AlignState.FINE, AlignState.ALIGNED
+
+
 def dcm_from_euler(roll: float, pitch: float, heading: float) -> tuple[tuple[float, ...], ...]:
     """``C_b_n = Rz(-heading) @ Rx(pitch) @ Ry(roll)`` as nested tuples (rows)."""
     sr, cr = math.sin(roll), math.cos(roll)
@@ -246,10 +249,10 @@ class Alignment:
     def step(self, k: int, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
         self.k_last = k
         state = self.state
-        if state is AlignState.FINE or state is AlignState.ALIGNED:
+        if state is _FINE or state is _ALIGNED:
             self._fine_step(gx, gy, gz, ax, ay, az)
-            if state is AlignState.FINE and k - self.n_f >= self.n_fine:
-                self.state = AlignState.ALIGNED
+            if state is _FINE and k - self.n_f >= self.n_fine:
+                self.state = _ALIGNED
             return
         if state is AlignState.WAIT:
             if k - 1 < self._n_start_min:
@@ -308,7 +311,13 @@ class Alignment:
             self._sum_wN += wN
             self._n_avg += 1
         # q <- q(dtheta_c)* (x) q (x) q(dtheta_b)
-        bw, bx, by, bz = _rotvec_quat(gx, gy, gz)
+        t2 = gx * gx + gy * gy + gz * gz
+        if t2 < 1e-8:  # b = _rotvec_quat(gx, gy, gz), inlined (the same operations)
+            bw, s = 1.0 - t2 / 8.0 + t2 * t2 / 384.0, 0.5 - t2 / 48.0
+        else:
+            t = math.sqrt(t2)
+            bw, s = math.cos(0.5 * t), math.sin(0.5 * t) / t
+        bx, by, bz = s * gx, s * gy, s * gz
         # p = q (x) b
         pw = w * bw - x * bx - y * by - z * bz
         px = w * bx + x * bw + y * bz - z * by

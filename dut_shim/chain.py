@@ -166,7 +166,10 @@ class SampleChain:
             self._set_reference(s, vals, self._epoch_index(s), now_s)
             return
         # signed 32-bit difference of rolling counters: ((new - old + 2^31) mod 2^32) - 2^31
-        d = [((v - r + _HALF32) & 0xFFFFFFFF) - _HALF32 for v, r in zip(vals, self._ref_counts)]
+        r = self._ref_counts
+        d = [((vals[0] - r[0] + _HALF32) & 0xFFFFFFFF) - _HALF32, ((vals[1] - r[1] + _HALF32) & 0xFFFFFFFF) - _HALF32,
+             ((vals[2] - r[2] + _HALF32) & 0xFFFFFFFF) - _HALF32, ((vals[3] - r[3] + _HALF32) & 0xFFFFFFFF) - _HALF32,
+             ((vals[4] - r[4] + _HALF32) & 0xFFFFFFFF) - _HALF32, ((vals[5] - r[5] + _HALF32) & 0xFFFFFFFF) - _HALF32]
         wg, wa = self._w_g, self._w_a
         gx, gy, gz = d[0] * wg, d[1] * wg, d[2] * wg
         ax, ay, az = d[3] * wa, d[4] * wa, d[5] * wa

@@ -168,8 +168,20 @@ class StreamMonitor:
             # the common case: one check due (target == checks_done + 1) that saw one good sample only
             self._checks_done += 1
             self._pending = []
-            self._push(_OK_ENTRY)
-            if self.errors_exceeded or self.ok_count < self.min_ok:
+            win = self._win  # _push(_OK_ENTRY), inlined
+            win.append(_OK_ENTRY)
+            self.ok_count += 1
+            self.ok_records += 1
+            while len(win) > self.window:
+                old = win.popleft()
+                if old[0] == OK:
+                    self.ok_count -= 1
+                elif old[0] == ERROR:
+                    self.error_count -= 1
+                self.error_frames -= old[1]
+                self.ok_records -= old[2]
+            if self.error_count > self.max_error or self.error_frames > self.max_error_ratio * self.ok_records \
+                    or self.ok_count < self.min_ok:  # errors_exceeded, inlined
                 self._set(StreamState.INVALID, now_s)
             self.timed_out = False
             return self.state
@@ -179,7 +191,7 @@ class StreamMonitor:
             if due > self.window + 1:  # a stalled caller: the window only holds `window` entries
                 self._checks_done = target - (self.window + 1)
                 due = self.window + 1
-        for i in range(max(0, due)):
+        for i in range(due if due > 0 else 0):
             self._checks_done += 1
             # what was recorded since the last tick belongs to the latest of the due checks;
             # the earlier ones saw nothing (NONEWDATA counts as neither OK nor ERROR)
