@@ -3,9 +3,10 @@
 :class:`ReferenceShim` is :class:`dut_shim.Shim` with ``on_frame`` and ``_assemble`` as they were
 before the fast path (dut_shim at 91661b9): every frame through ``Checker.check_reference`` (the
 step-by-step check: reference CRC loop, reference decoder, a :class:`dbc.Check` per frame), the
-sample assembled from the decoded signal dict by name. Everything after assembly (the chain, the
-alignment, publishing) is the Shim's own, so a difference between the two shims on the same
-frames can only come from the receive path.
+sample assembled from the decoded signal dict by name; its stream monitors and its fixed-gain
+alignment are the 91661b9 code too (:class:`ReferenceMonitor`, :class:`ReferenceAlignment`: the
+one-OK check through ``_push``, both quaternions through ``_rotvec_quat``). The sample chain and
+publishing are the Shim's own.
 """
 
 from __future__ import annotations
@@ -21,6 +22,15 @@ _S = dbc.Status
 class ReferenceShim(Shim):
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
+        # the stream monitors and (fixed-gain) the alignment as they were, too
+        f = self._fc
+        mon = dict(window=f.e2e_window, min_ok=f.e2e_min_ok, max_error=f.e2e_max_error,
+                   max_error_ratio=f.e2e_max_error_ratio)
+        self._mon_imu = ReferenceMonitor(IMU_SAMPLE, self.dt, timeout_s=self._mon_imu.timeout_s, **mon)
+        self._mon_status = ReferenceMonitor(IMU_STATUS, self._mon_status.period_s, timeout_s=self._mon_status.timeout_s,
+                                            **mon)
+        if self.config.alignment.mode == "fixed-gain":
+            self.alignment = ReferenceAlignment(self.config)
         self._tables = {}
         for i, spec in enumerate(self.contract.stream_messages(IMU_SAMPLE)):
             slots = tuple((s, SAMPLE_SIGNALS.index(s)) for s in spec.payload_signals if s in SAMPLE_SIGNALS)
@@ -105,3 +115,93 @@ class ReferenceShim(Shim):
                 return
             self.counters["imu_samples_complete"] += 1
             self._on_sample(s, vals, now_s)
+
+
+
+# ---- the per-sample arithmetic as it was (dut_shim at 91661b9): references for the unrolled code
+
+import math  # noqa: E402
+
+from dut_shim.alignment import Alignment, _rotvec_quat  # noqa: E402
+from dut_shim.supervision import _NO_DATA, _OK_ENTRY, _ONE_OK, StreamMonitor, StreamState  # noqa: E402
+
+
+class ReferenceAlignment(Alignment):
+    """The fixed-gain loop with both quaternions by ``_rotvec_quat`` (nothing inlined)."""
+
+    def _fine_step(self, gx, gy, gz, ax, ay, az) -> None:
+        w, x, y, z = self.q
+        dt = self.dt
+        # dv_c = C_b_c dv_b (rows East and North of C(q))
+        dvE = (1.0 - 2.0 * (y * y + z * z)) * ax + 2.0 * (x * y - w * z) * ay + 2.0 * (x * z + w * y) * az
+        dvN = 2.0 * (x * y + w * z) * ax + (1.0 - 2.0 * (x * x + z * z)) * ay + 2.0 * (y * z - w * x) * az
+        k = self.k
+        vE = self.v_E + dvE - k * self.v_E * dt
+        vN = self.v_N + dvN - k * self.v_N * dt
+        self.v_E, self.v_N = vE, vN
+        wE = -self.k_b * vN
+        wN = self.k_b * vE
+        self.w_E_c, self.w_N_c = wE, wN
+        self._cyc_wE += wE
+        self._cyc_wN += wN
+        self._cyc_n += 1
+        if self.k_last - 1 >= self.n_f + self.n_settle:
+            self._sum_wE += wE
+            self._sum_wN += wN
+            self._n_avg += 1
+        # q <- q(dtheta_c)* (x) q (x) q(dtheta_b)
+        bw, bx, by, bz = _rotvec_quat(gx, gy, gz)
+        # p = q (x) b
+        pw = w * bw - x * bx - y * by - z * bz
+        px = w * bx + x * bw + y * bz - z * by
+        py = w * by - x * bz + y * bw + z * bx
+        pz = w * bz + x * by - y * bx + z * bw
+        cw, cx, cy, cz = _rotvec_quat(wE * dt, wN * dt, self.omega_up * dt)
+        # r = conj(c) (x) p, conj(c) = (cw, -cx, -cy, -cz)
+        rw = cw * pw + cx * px + cy * py + cz * pz
+        rx = cw * px - cx * pw - cy * pz + cz * py
+        ry = cw * py + cx * pz - cy * pw - cz * px
+        rz = cw * pz - cx * py + cy * px - cz * pw
+        n = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+        self.q = (rw * n, rx * n, ry * n, rz * n)
+
+
+class ReferenceMonitor(StreamMonitor):
+    """The E2E state machine with its one-OK check through ``_push`` and ``errors_exceeded``."""
+
+    def tick(self, now_s: float) -> StreamState:
+        """Run the checks due at ``now_s`` (``t0 + j period``, rounded to the nearest period)."""
+        if self._t0 is None:
+            self._t0 = now_s
+            due = 1
+        elif self._pending == _ONE_OK and not self._n_err and not self._overload and self.state is StreamState.VALID \
+                and -0.5 * self.period_s <= now_s - self._t0 - self._checks_done * self.period_s < 0.5 * self.period_s:
+            # the common case: one check due (target == checks_done + 1) that saw one good sample only
+            self._checks_done += 1
+            self._pending = []
+            self._push(_OK_ENTRY)
+            if self.errors_exceeded or self.ok_count < self.min_ok:
+                self._set(StreamState.INVALID, now_s)
+            self.timed_out = False
+            return self.state
+        else:
+            target = math.floor((now_s - self._t0) / self.period_s + 0.5) + 1
+            due = target - self._checks_done
+            if due > self.window + 1:  # a stalled caller: the window only holds `window` entries
+                self._checks_done = target - (self.window + 1)
+                due = self.window + 1
+        for i in range(max(0, due)):
+            self._checks_done += 1
+            # what was recorded since the last tick belongs to the latest of the due checks;
+            # the earlier ones saw nothing (NONEWDATA counts as neither OK nor ERROR)
+            entries = self._take() if i == due - 1 else _NO_DATA
+            for entry in entries:
+                self._push(entry)
+            self._evaluate(entries, now_s)
+        if self.last_ok_s is not None and now_s - self.last_ok_s > self.timeout_s:
+            self.timed_out = True
+            if self.state in (StreamState.INIT, StreamState.VALID):
+                self._set(StreamState.INVALID, now_s)
+        else:
+            self.timed_out = False
+        return self.state

@@ -1,10 +1,12 @@
-"""The shim's fast receive path against the straightforward one (tests/dut_shim/shim_reference.py).
+"""The shim's fast paths against the straightforward ones (tests/dut_shim/shim_reference.py).
 
 Two shims with the same configuration get the same frames at the same times: clean samples of a
 stationary IMU (tests/dut_shim/dut_helpers.py's closed forms, with IMU_STATUS every tenth
 sample), damaged by tests/dbc/frame_mutations.py, plus stalls, samples out of order and a sender
 restart. After every tick the two must agree exactly: every counter, the published INS frames
-(bytes, IDs, timestamps), the alignment state, the stream states and the fault bits.
+(bytes, IDs, timestamps), the alignment state, the stream states and the fault bits. The
+reference also has the 91661b9 stream monitors and (fixed-gain) alignment, so the published
+loop's quaternion and velocities being bit-identical cover the inlined per-sample arithmetic.
 """
 
 import math
@@ -59,9 +61,10 @@ def _samples(layout: str, seed: int):
 def _state(shim, out):
     return (dict(shim.counters), [(f.arbitration_id, bytes(f.data), f.timestamp, f.is_fd) for f in out],
             int(shim.state), {k: int(v) for k, v in shim.stream_states.items()}, shim.fault_bits,
-            shim.last_decode_error)
+            shim.last_decode_error, shim.alignment.q, shim.diag())  # the loop's floats, bit for bit
 
 
+@pytest.mark.slow  # 25 s of samples through two shims: several seconds per case
 @pytest.mark.parametrize("layout,mode", [("classic", "fixed-gain"), ("classic", "kalman"), ("fd", "fixed-gain")])
 def test_fast_receive_path_is_the_reference_on_damaged_streams(layout, mode):
     c = dbc.load(layout)
