@@ -62,7 +62,9 @@ def test_paced_run_on_a_virtual_bus_gives_the_lock_step_numbers():
         # the ready signal: the shim has taken the last sample (its loop then finishes that tick,
         # publishing its outputs, before it looks at the stop event)
         t_end = time.monotonic() + 30.0
-        while shim.counters["imu_samples_valid"] < n and loop.is_alive():
+        # and has used it: a sample that arrived while the stream was not VALID (a slow host) is
+        # held and used at a later tick, after imu_samples_valid has counted it
+        while (shim.counters["imu_samples_valid"] < n or shim.alignment.k_last != n) and loop.is_alive():
             assert time.monotonic() < t_end, f"the shim took {shim.counters['imu_samples_valid']} of {n} samples"
             time.sleep(0.005)
     finally:
