@@ -28,6 +28,10 @@ def _speed(text: str) -> float:
 def add_arguments(p) -> None:
     p.add_argument("scenario", help="scenario file (TOML) or the name of a shipped scenario (see `imu-bench scenarios`)")
     add_bus_arguments(p)
+    p.add_argument("--dut-channel", default=None, metavar="CHANNEL",
+                   help="the DUT's own channel on the same interface (-i): the emulator sends on -c, the bench's "
+                        "fault gateway forwards between the two and injects the scenario's [[faults]] (needed for "
+                        "[[faults]] across processes; see docs/faults.md)")
     p.add_argument("--speed", type=_speed, default=None,
                    help="pacing for runs on a real interface, x real time (default: the scenario's run.speed, else 1.0)")
     p.add_argument("--dut", choices=("shim", "external"), default="shim",
@@ -61,6 +65,7 @@ def run(args) -> int:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     if args.dut == "external" and args.interface in (None, "virtual") and args.channel is None:
         raise InputError("--dut external needs a real bus: give -i and -c")
+    _check_dut_channel(args)
     bus = None
     if args.interface is not None and args.interface != "virtual" or args.channel is not None:
         bus = BusSpec.from_args(args)
@@ -79,6 +84,21 @@ def run(args) -> int:
     # stops at its next sample and is finalised "interrupted", or, once committed, its verdict stands
     with GUARD.deferred():
         return _run_and_report(args, scenario, bus, speed)
+
+
+def _check_dut_channel(args) -> None:
+    """--dut-channel: a run across processes only, and a channel other than -c (checked before anything opens)."""
+    ch = args.dut_channel
+    if ch is None:
+        return
+    if args.interface in (None, "virtual") and args.channel is None:
+        raise InputError(f"--dut-channel {ch}: a second channel is for a run across processes; give -i and -c "
+                         f"(the IMU's channel) too")
+    if not str(ch).strip():
+        raise InputError("--dut-channel must name a channel, got ''")
+    if args.channel is not None and str(ch) == str(args.channel):
+        raise InputError(f"--dut-channel {ch} is the IMU's channel (-c {args.channel}): the gateway needs two "
+                         f"channels, the IMU's and the DUT's")
 
 
 def _say_configured_bus_unused(args) -> None:
@@ -107,7 +127,7 @@ def _run_and_report(args, scenario, bus, speed) -> int:
     from bench.sigguard import GUARD, flush_stdout
 
     out = args.out or runner.default_out_dir(scenario.name)
-    opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, log_name="frames" + args.log_format,
+    opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, dut_channel=args.dut_channel, log_name="frames" + args.log_format,
                              progress=(not args.quiet) and sys.stderr.isatty(), plot=not args.no_plot,
                              duration_s=args.duration, force=args.force)
     result = runner.run(scenario, opts).to_json()

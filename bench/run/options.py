@@ -34,6 +34,9 @@ class RunOptions:
     bus: BusSpec | None = None  # None: in-process virtual bus, lock-step
     speed: float = 1.0
     dut: str = "shim"  # "shim" or "external"
+    # across processes: the DUT's own channel (same interface); the bench's fault gateway forwards
+    # between bus.channel (the IMU's) and it, injecting the scenario's [[faults]] (bench.run.processes)
+    dut_channel: str | None = None
     log_name: str = "frames.log"
     progress: bool = False
     plot: bool = True

@@ -3,6 +3,13 @@ real time on any python-can interface, the bench recording the bus and judging (
 bench.run.runner, whose ``run`` calls this for ``RunOptions.bus``; the two share bench.run.options
 and bench.run.finalise, and this module imports neither the runner nor the lock-step loop).
 
+With ``RunOptions.dut_channel`` (``--dut-channel``) the DUT is on a channel of its own and
+``imu-bench gateway`` runs between the two as a third child (bench.run.gateway_link), injecting the
+scenario's ``[[faults]]``: the bench's monitor and recorder listen on the DUT's side (what the DUT
+got, faults applied, as in process), a second reader records the IMU's side, and the gateway's
+fault log becomes the manifest's fault records. Every child gets a ready file; a SIGINT or SIGTERM
+stops them all (emulator, DUT, gateway) and the run is finalised "interrupted", its files complete.
+
 The bench reads SocketCAN through its drop-counting reader (bench.run.rx_socketcan), so frames the
 kernel dropped before the bench read them are counted; the run ends only once the queued frames
 are read (a bench that falls behind never cuts its own run short), and records the facts that
@@ -13,18 +20,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from bench.run import facts as run_facts
-from bench.run import wiring
+from bench.run import gateway_link, wiring
 from bench.run.buses import open_recording_bus, rx_dropped_frames
-from bench.errors import BusError, InputError
+from bench.run.children import console_script as _console_script, last_line as _last_line, read_json as _read_json
+from bench.run.children import spawn as _spawn, stop_process as _stop_process, wait_ready
+from bench.errors import BusError
 from bench.run.monitor import Monitor
 from bench.run.recorder import Manifest, Recorder, StopSignals
 from bench.report.artifacts import Timeline
@@ -55,31 +62,6 @@ class _TruthSeries:
         return float(r), float(p), float(h)
 
 
-def _spawn(cmd: list[str], log_path: Path) -> subprocess.Popen:
-    f = open(log_path, "w")
-    try:
-        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
-    finally:
-        f.close()
-
-
-def _console_script(name: str) -> str:
-    exe = Path(sys.executable).with_name(name)
-    return str(exe) if exe.exists() else name
-
-
-def _stop_process(p: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int | None:
-    if p.poll() is None:
-        try:
-            p.send_signal(sig)
-            p.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=5)
-    return p.returncode
-
-
 # After the emulator exits, the IMU stream counts as ended once the bench has read its last
 # sample, or once no IMU frame has been read for this long (wall seconds): the frames still in the
 # receive queue are read first, so a bench that fell behind never cuts its own run short.
@@ -91,13 +73,26 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
     rate = float(scenario.imu.rate_hz)
     n_total = end_samples(scenario, opts)
     t_end = n_total / rate
-    if scenario.faults:
-        raise InputError(f"{scenario.name}: [[faults]] are injected by the in-process run only (bus = None); "
-                         "run in process, or remove the [[faults]] tables for a run across processes")
     spec = opts.bus.resolved()
     spec = dataclasses.replace(spec, fd=spec.fd or contract.is_fd)  # cli_args hands every option to the children
-    bus = open_recording_bus(spec)
+    gateway_link.check_layout(scenario, spec, opts.dut_channel)  # one line, before anything is opened
+    via_gateway = opts.dut_channel is not None
+    dut_spec = gateway_link.dut_spec(spec, opts.dut_channel) if via_gateway else spec
+    bus = open_recording_bus(dut_spec)  # the bench listens where the DUT does: what it got, faults applied
+    imu_side = None
+    try:
+        if via_gateway:
+            imu_side = gateway_link.ImuSide(spec, out / gateway_link.imu_side_log_name(opts.log_name))
+            imu_side.watch_ids(contract.spec(n).frame_id for s in ("imu_sample", "imu_status")
+                               for n in contract.streams.get(s, ()))
+    except BaseException:
+        bus.shutdown()
+        raise
     manifest = Manifest(out / "manifest.json", manifest_content(scenario, contract, opts, "across-processes"))
+    faults = wiring.faults(scenario, contract, manifest) if via_gateway else []  # their definitions, before any frame
+    if via_gateway:
+        manifest.update(dut_interface=dut_spec.describe(), imu_side_log=imu_side.path.name,
+                        gateway_record=gateway_link.GATEWAY_DIR)
     imu_json = out / "emulator-config.json"
     imu_json.write_text(json.dumps(wiring.imu_config(scenario).to_dict(), indent=2) + "\n")
     procs: dict[str, subprocess.Popen] = {}
@@ -109,7 +104,7 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
     interrupted = None
     dut_counts = None
     ended_by = "interrupted"
-    em_status = None
+    em_status = gw_status = None
     cpu0 = run_facts.cpu_times()
     t_wall0 = time.perf_counter()
     try:
@@ -117,16 +112,25 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
             if opts.dut == "shim":
                 shim_json = out / "dut-config.json"
                 shim_json.write_text(json.dumps(wiring.shim_config(scenario).to_dict(), indent=2) + "\n")
-                cmd = [_console_script("dut-shim"), "--config", str(shim_json), *spec.cli_args(),
+                cmd = [_console_script("dut-shim"), "--config", str(shim_json), *dut_spec.cli_args(),
                        "--layout", contract.layout, "--speed", repr(opts.speed),
                        "--summary", str(out / "dut-summary.json"), "--ready-file", str(out / "dut.ready")]
                 procs["dut"] = _spawn(cmd, out / "dut-shim.out")
                 _wait_ready(procs["dut"], out / "dut.ready", out / "dut-shim.out", opts.startup_timeout_s, "dut-shim")
-            cmd = [_console_script("imu-emulator"), "--config", str(imu_json), *spec.cli_args(),
-                   "--layout", contract.layout, "--speed", repr(opts.speed), "--seed", str(scenario.run.seed),
-                   "--duration", repr(t_end), "--summary", str(out / "emulator-summary.json")]
-            procs["emulator"] = _spawn(cmd, out / "emulator.out")
-            em = procs["emulator"]
+            if via_gateway and not stop.stopped:
+                cmd = gateway_link.gateway_command(
+                    [_console_script("imu-bench")], spec, dut_spec,
+                    gateway_link.write_scenario(scenario, out, t_end), out, speed=opts.speed, t_end_s=t_end)
+                procs["gateway"] = _spawn(cmd, out / "gateway.out")
+                _wait_ready(procs["gateway"], out / "gateway.ready", out / "gateway.out", opts.startup_timeout_s,
+                            "imu-bench gateway")
+            if not stop.stopped:
+                cmd = [_console_script("imu-emulator"), "--config", str(imu_json), *spec.cli_args(),
+                       "--layout", contract.layout, "--speed", repr(opts.speed), "--seed", str(scenario.run.seed),
+                       "--duration", repr(t_end), "--summary", str(out / "emulator-summary.json"),
+                       "--ready-file", str(out / "emulator.ready")]
+                procs["emulator"] = _spawn(cmd, out / "emulator.out")
+            em = procs.get("emulator")
             t_wall_start = time.monotonic()
             last_seen = 0
             imu_done_at = None
@@ -135,9 +139,11 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
             counts = monitor.counts
             # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
             hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
-            while not stop.stopped:
+            while em is not None and not stop.stopped:
                 m = bus.recv(timeout=0.05)
                 now = time.monotonic()
+                if imu_side is not None:
+                    imu_side.drain()
                 if m is not None:
                     n_imu = counts.imu_frames
                     recorder.on_frame(m)
@@ -162,22 +168,28 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                     break
                 if em.poll() is not None:
                     # the IMU is done once the bench has read its last sample (or its stream has been
-                    # quiet for IMU_QUIET_S: the rest was lost); then the DUT has one INS cycle (in bus
-                    # time) after its latest new output to publish the next, checked on every frame: a
-                    # DUT that lags behind on a loaded host still delivers its outputs for the run's
-                    # samples, while one that keeps publishing the same state must not keep the run open
+                    # quiet for IMU_QUIET_S: the rest was lost, or a fault took it); then the DUT has one
+                    # INS cycle (in bus time) after its latest new output to publish the next, checked on
+                    # every frame: a DUT that lags behind on a loaded host still delivers its outputs for
+                    # the run's samples, while one that keeps publishing the same state must not keep the
+                    # run open. Through the gateway, the IMU's side says when every frame the emulator
+                    # sent has been read, and the DUT's side then only has to be quiet for the gateway's
+                    # own latency (GATEWAY_QUIET_S)
                     if imu_done_at is None:
                         k_latest = monitor.k_imu_latest
-                        if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S:
+                        if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S \
+                                or (imu_side is not None and now - last_imu_rx > GATEWAY_QUIET_S
+                                    and _imu_side_complete(imu_side, out)):
                             imu_done_at = now
                     elif now - max(imu_done_at, last_output_rx) > max(0.5, 0.3 / max(opts.speed, 1e-6)):
                         ended_by = "emulator ended"
                         break
-                if "dut" in procs and procs["dut"].poll() is not None and em.poll() is None:
-                    raise BusError(f"dut-shim exited early with status {procs['dut'].returncode}: "
-                                   f"{_last_line(out / 'dut-shim.out')}")
+                for name, what in (("dut", "dut-shim"), ("gateway", "imu-bench gateway")):
+                    if name in procs and procs[name].poll() is not None and em.poll() is None:
+                        raise BusError(f"{what} exited early with status {procs[name].returncode}: "
+                                       f"{_last_line(out / (what.split()[-1] + '.out'))}")
             if ended_by == "last output" and not stop.stopped:
-                _drain_after_last_output(em, bus, recorder, monitor)
+                _drain_after_last_output(em, bus, recorder, monitor, imu_side)
             if stop.stopped:
                 interrupted = stop.signal_name
     finally:
@@ -185,12 +197,15 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
         # the emulator's own exit status if it ended by itself; one the bench stops (after its last
         # sample, or on an interrupt) may die of that SIGINT while exiting: not an emulator failure
         em_status = procs["emulator"].poll() if "emulator" in procs else None
-        for name in ("emulator", "dut"):
+        gw_status = procs["gateway"].poll() if "gateway" in procs else None
+        for name in ("emulator", "dut", "gateway"):  # the gateway last: it forwards the DUT's last frames
             if name in procs:
                 _stop_process(procs[name])
         recorder.close()
         rx_dropped = rx_dropped_frames(bus)
         bus.shutdown()
+        if imu_side is not None:
+            imu_side.close()
     wall_s = time.perf_counter() - t_wall0
     monitor.flush()
     dut_summary = _read_json(out / "dut-summary.json")
@@ -207,14 +222,42 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
              **run_facts.cpu_used(cpu0, run_facts.cpu_times(), wall_s, n_total / rate)}
     if em_status not in (0, None) and not interrupted:
         extra["emulator_error"] = f"imu-emulator ended with status {em_status}: {_last_line(out / 'emulator.out')}"
+    if via_gateway:
+        extra.update(_gateway_facts(out, faults, imu_side, rx_dropped, gw_status))
     return finalise(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
+
+
+GATEWAY_QUIET_S = 0.3  # wall seconds: no IMU frame on the DUT's side after the IMU's side read every one
+
+
+def _imu_side_complete(imu_side, out: Path) -> bool:
+    """Every frame the emulator says it sent (its summary, written as it exits) read on the IMU's side."""
+    sent = _read_json(out / "emulator-summary.json").get("frames_sent")
+    return sent is not None and imu_side.imu_frames >= int(sent)
+
+
+def _gateway_facts(out: Path, faults, imu_side, rx_dropped_dut, gw_status) -> dict:
+    """result.json's run facts of the gateway layout, and the fault records for the manifest: the
+    gateway's own log (what it did to which frame), else the definitions with nothing counted."""
+    report = gateway_link.gateway_report(out)
+    records = gateway_link.fault_log(report)
+    extra = {"layout": "gateway", "gateway": {k: v for k, v in report.items() if k != "faults"},
+             "gateway_exit_status": gw_status, "imu_side_frames": imu_side.imu_frames,
+             "imu_side_rx_dropped_frames": imu_side.rx_dropped,
+             # a frame the kernel dropped on either side is a recording that is not complete
+             "rx_dropped_frames": None if rx_dropped_dut is None or imu_side.rx_dropped is None
+             else rx_dropped_dut + imu_side.rx_dropped,
+             "faults_list": records if records is not None else
+             [{**f.describe(), "frames_touched": None, "touched": [], "note": "the gateway wrote no fault log"}
+              for f in faults]}
+    return extra
 
 
 EMULATOR_EXIT_GRACE_S = 5.0  # wall seconds for an emulator past its last sample to exit by itself
 DRAIN_S = 2.0  # wall seconds at most to read what is already queued after the last output
 
 
-def _drain_after_last_output(em, bus, recorder, monitor) -> None:
+def _drain_after_last_output(em, bus, recorder, monitor, imu_side=None) -> None:
     """The DUT's output for the last sample can overtake the emulator's last frames (a status frame
     sent just after the sample's): let the emulator finish (it then writes its summary, instead of
     dying of the bench's SIGINT), and read what is queued. The DUT's outputs from here on are
@@ -231,28 +274,9 @@ def _drain_after_last_output(em, bus, recorder, monitor) -> None:
             break
         recorder.on_frame(m)
         monitor.on_frame(m)
+    if imu_side is not None:
+        imu_side.drain()
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-
-
-def _last_line(path: Path) -> str:
-    try:
-        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
-    except OSError:
-        return "(no output)"
-    return lines[-1] if lines else "(no output)"
-
-
-def _wait_ready(p: subprocess.Popen, ready: Path, log: Path, timeout_s: float, what: str) -> None:
-    t0 = time.monotonic()
-    while not ready.exists() and signal_caught() is None:
-        if p.poll() is not None:
-            raise BusError(f"{what} exited with status {p.returncode}: {_last_line(log)}")
-        if time.monotonic() - t0 > timeout_s:
-            raise BusError(f"{what} did not become ready within {timeout_s:.0f} s: {_last_line(log)}")
-        time.sleep(0.02)
+def _wait_ready(p, ready: Path, log: Path, timeout_s: float, what: str) -> None:
+    wait_ready(p, ready, log, timeout_s, what)

@@ -133,9 +133,12 @@ def faults(scenario, contract, manifest) -> list:
 
 
 def fault_records(fault_list) -> list[dict]:
-    """The injected faults as result.json records (empty without faults)."""
+    """The injected faults as the manifest's records (empty without faults): fault objects (the
+    in-process run), or records already made (a run across processes: the gateway's fault log)."""
     if not fault_list:
         return []
+    if all(isinstance(f, dict) for f in fault_list):
+        return [dict(f) for f in fault_list]
     return _fault_records(fault_list)
 
 
