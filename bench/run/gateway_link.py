@@ -29,6 +29,7 @@ __all__ = ["GATEWAY_DIR", "ImuSide", "check_layout", "dut_spec", "gateway_comman
            "imu_side_log_name", "to_toml", "write_scenario"]
 
 GATEWAY_DIR = "gateway"  # the gateway's --record directory inside the run directory
+GATEWAY_MANIFEST = "manifest.json"  # in it: the gateway's summary and fault records (bench.gateway.record)
 SCENARIO_FILE = "scenario-run.toml"  # the scenario the gateway reads (as run: overrides, --duration)
 
 
@@ -130,16 +131,12 @@ def gateway_command(exe: list[str], spec: BusSpec, dut: BusSpec, scenario_file: 
 
 
 def gateway_report(out: Path) -> dict:
-    """What the gateway wrote about its run (its summary: forwarded frames per direction, bus errors,
-    and ``faults``: the fault records). Empty when it wrote nothing (it died, or never started)."""
+    """What the gateway wrote about its run: its ``--record`` directory's manifest (status, the
+    summary: frames per direction, bus errors, latency; ``faults``: each fault's record). Empty
+    when it wrote nothing (it died, or never started)."""
     from bench.run.children import read_json
 
-    d = out / GATEWAY_DIR
-    for name in ("summary.json", "gateway-summary.json", "faults.json", "fault-log.json"):
-        data = read_json(d / name)
-        if data:
-            return data
-    return {}
+    return read_json(out / GATEWAY_DIR / GATEWAY_MANIFEST)
 
 
 def fault_log(report: dict) -> list[dict] | None:

@@ -227,6 +227,7 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
     return finalise(scenario, contract, out, opts, manifest, monitor, timeline, recorder, dut_counts, extra, interrupted)
 
 
+GATEWAY_FACTS = ("status", "summary", "frames_logged", "log_write_error", "error")  # of its manifest, in result.json
 GATEWAY_QUIET_S = 0.3  # wall seconds: no IMU frame on the DUT's side after the IMU's side read every one
 
 
@@ -241,7 +242,7 @@ def _gateway_facts(out: Path, faults, imu_side, rx_dropped_dut, gw_status) -> di
     gateway's own log (what it did to which frame), else the definitions with nothing counted."""
     report = gateway_link.gateway_report(out)
     records = gateway_link.fault_log(report)
-    extra = {"layout": "gateway", "gateway": {k: v for k, v in report.items() if k != "faults"},
+    extra = {"layout": "gateway", "gateway": {k: report[k] for k in GATEWAY_FACTS if k in report},
              "gateway_exit_status": gw_status, "imu_side_frames": imu_side.imu_frames,
              "imu_side_rx_dropped_frames": imu_side.rx_dropped,
              # a frame the kernel dropped on either side is a recording that is not complete

@@ -100,7 +100,7 @@ def test_the_gateways_fault_log_becomes_the_manifests_records(tmp_path):
     assert wiring.fault_records(recs) == recs and wiring.fault_records(recs) is not recs
     (tmp_path / gateway_link.GATEWAY_DIR).mkdir()
     assert gateway_link.gateway_report(tmp_path) == {} and gateway_link.fault_log({}) is None
-    (tmp_path / gateway_link.GATEWAY_DIR / "summary.json").write_text('{"faults": [{"kind": "drop"}, 3]}')
+    (tmp_path / gateway_link.GATEWAY_DIR / "manifest.json").write_text('{"faults": [{"kind": "drop"}, 3]}')
     assert gateway_link.fault_log(gateway_link.gateway_report(tmp_path)) == [{"kind": "drop"}]
 
 
