@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "bench.cli.advise",
     "bench.cli.scenarios",
     "bench.cli.record",
+    "bench.cli.gateway",
     "bench.cli.replay",
     "bench.cli.doctor",
     "bench.cli.vcan",

@@ -90,6 +90,7 @@ class Fault(abc.ABC):
     DURATION: ClassVar[str] = "optional"  # "optional", "required", "forbidden"
     COUNT: ClassVar[str] = "optional"
     COUNT_DOC: ClassVar[str] = "target frames touched"
+    PER_SAMPLE: ClassVar[bool] = False  # True: acts once per sample, whatever the frames (a live gateway calls it so)
 
     def __init__(self, index: int, target: str, start_s: float, duration_s: float | None, count: int | None,
                  params: Mapping[str, Any], rng: np.random.Generator | None = None):

@@ -12,6 +12,7 @@ __all__ = ["ErrorFrames", "Flood"]
 
 class Flood(Fault):
     KIND = "flood"
+    PER_SAMPLE = True
     TARGETS_ALLOWED = False
     DEFAULT_TARGET = "bus"
     COUNT_DOC = "flood frames sent"
@@ -60,6 +61,7 @@ class Flood(Fault):
 
 class ErrorFrames(Fault):
     KIND = "error_frames"
+    PER_SAMPLE = True
     TARGETS_ALLOWED = False
     DEFAULT_TARGET = "bus"
     COUNT_DOC = "error frames sent"
