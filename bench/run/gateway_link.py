@@ -25,8 +25,8 @@ from bench.errors import InputError
 from bench.run.buses import BusSpec, open_recording_bus, rx_dropped_frames
 from bench.run.recorder import Recorder
 
-__all__ = ["GATEWAY_DIR", "ImuSide", "check_layout", "dut_spec", "gateway_command", "gateway_report",
-           "imu_side_log_name", "to_toml", "write_scenario"]
+__all__ = ["GATEWAY_DIR", "ImuSide", "check_layout", "dut_spec", "fault_log", "gateway_command", "gateway_report",
+           "imu_side_log_name", "side_args", "to_toml", "write_scenario"]
 
 GATEWAY_DIR = "gateway"  # the gateway's --record directory inside the run directory
 GATEWAY_MANIFEST = "manifest.json"  # in it: the gateway's summary and fault records (bench.gateway.record)
@@ -121,13 +121,35 @@ def write_scenario(scenario, out: Path, t_end_s: float) -> Path:
     return path
 
 
-def gateway_command(exe: list[str], spec: BusSpec, dut: BusSpec, scenario_file: Path, out: Path, *,
-                    speed: float, t_end_s: float) -> list[str]:
-    """``imu-bench gateway`` between the IMU's channel and the DUT's, recording into out/gateway."""
-    cmd = [*exe, "gateway", "--from-interface", str(spec.interface), "--from", str(spec.channel),
-           "--to-interface", str(dut.interface), "--to", str(dut.channel), "--scenario", str(scenario_file),
-           "--record", str(out / GATEWAY_DIR), "--ready-file", str(out / "gateway.ready")]
-    return cmd
+def side_args(spec: BusSpec, prefix: str) -> list[str]:
+    """One side's bus as the gateway's prefixed python-can flags (``--from-fd``, ``--to-bitrate`` ...):
+    :meth:`BusSpec.cli_args` with ``-i/-c`` as ``--PREFIX-interface`` / ``--PREFIX``."""
+    out, args = [], spec.cli_args()
+    i = 0
+    while i < len(args):
+        a = args[i]
+        flag = {"-i": f"--{prefix}-interface", "-c": f"--{prefix}", "-b": f"--{prefix}-bitrate"}.get(a)
+        if flag is None:
+            flag = f"--{prefix}-{a[2:]}"  # --fd, --data-bitrate, --timing ..., --bus-arg K=V
+        if a == "--fd":
+            out.append(flag)
+            i += 1
+            continue
+        j = i + 1
+        while j < len(args) and not args[j].startswith("-"):
+            j += 1
+        out += [flag, *args[i + 1:j]]
+        i = j
+    return out
+
+
+def gateway_command(exe: list[str], spec: BusSpec, dut: BusSpec, layout: str, scenario_file: Path, out: Path
+                    ) -> list[str]:
+    """``imu-bench gateway`` between the IMU's channel and the DUT's: the run's scenario (its faults,
+    rate and seed, the in-process run's random streams), recording into out/gateway."""
+    return [*exe, "gateway", *side_args(spec, "from"), *side_args(dut, "to"), "--layout", layout,
+            "--scenario", str(scenario_file), "--record", str(out / GATEWAY_DIR),
+            "--ready-file", str(out / "gateway.ready")]
 
 
 def gateway_report(out: Path) -> dict:

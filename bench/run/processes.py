@@ -118,9 +118,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                 procs["dut"] = _spawn(cmd, out / "dut-shim.out")
                 _wait_ready(procs["dut"], out / "dut.ready", out / "dut-shim.out", opts.startup_timeout_s, "dut-shim")
             if via_gateway and not stop.stopped:
-                cmd = gateway_link.gateway_command(
-                    [_console_script("imu-bench")], spec, dut_spec,
-                    gateway_link.write_scenario(scenario, out, t_end), out, speed=opts.speed, t_end_s=t_end)
+                cmd = gateway_link.gateway_command([_console_script("imu-bench")], spec, dut_spec, contract.layout,
+                                                   gateway_link.write_scenario(scenario, out, t_end), out)
                 procs["gateway"] = _spawn(cmd, out / "gateway.out")
                 _wait_ready(procs["gateway"], out / "gateway.ready", out / "gateway.out", opts.startup_timeout_s,
                             "imu-bench gateway")

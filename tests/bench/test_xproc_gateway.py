@@ -107,3 +107,17 @@ def test_the_gateways_fault_log_becomes_the_manifests_records(tmp_path):
 def test_imu_side_log_name():
     assert gateway_link.imu_side_log_name("frames.log") == "frames-imu-side.log"
     assert gateway_link.imu_side_log_name("frames.blf") == "frames-imu-side.blf"
+
+
+def test_the_gateway_command_hands_on_every_bus_option(tmp_path):
+    from bench.cli.main import build_parser
+
+    spec = BusSpec("socketcan", "vcan0", bitrate=500_000, data_bitrate=2_000_000, fd=True, extra={"k": "v"})
+    cmd = gateway_link.gateway_command(["imu-bench"], spec, gateway_link.dut_spec(spec, "vcan1"), "fd",
+                                       tmp_path / "s.toml", tmp_path)
+    args = build_parser().parse_args(cmd[1:])
+    for side, ch in (("from", "vcan0"), ("to", "vcan1")):
+        assert (getattr(args, f"{side}_interface"), getattr(args, f"{side}_channel"), getattr(args, f"{side}_bitrate"),
+                getattr(args, f"{side}_fd"), getattr(args, f"{side}_data_bitrate"),
+                getattr(args, f"{side}_bus_arg")) == ("socketcan", ch, 500_000, True, 2_000_000, ["k=v"])
+    assert (args.layout, args.scenario, args.record) == ("fd", str(tmp_path / "s.toml"), tmp_path / "gateway")
