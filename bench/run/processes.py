@@ -196,10 +196,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
         # the emulator's own exit status if it ended by itself; one the bench stops (after its last
         # sample, or on an interrupt) may die of that SIGINT while exiting: not an emulator failure
         em_status = procs["emulator"].poll() if "emulator" in procs else None
-        gw_status = procs["gateway"].poll() if "gateway" in procs else None
-        for name in ("emulator", "dut", "gateway"):  # the gateway last: it forwards the DUT's last frames
-            if name in procs:
-                _stop_process(procs[name])
+        stopped = {name: _stop_process(procs[name]) for name in ("emulator", "dut", "gateway") if name in procs}
+        gw_status = stopped.get("gateway")  # the gateway last: it forwards the DUT's last frames
         recorder.close()
         rx_dropped = rx_dropped_frames(bus)
         bus.shutdown()
