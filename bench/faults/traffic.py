@@ -59,6 +59,12 @@ class Flood(Fault):
 
 
 
+# An error frame's ID is its error class (linux/can/error.h). SocketCAN delivers an error frame only
+# to sockets whose error mask shares a class bit with it, so one of class 0 reaches no receiver on a
+# real bus (the gateway's, on vcan1): the bench's carry a bus error, as python-can's log writer names them.
+CAN_ERR_BUSERROR = 0x00000080
+
+
 class ErrorFrames(Fault):
     KIND = "error_frames"
     PER_SAMPLE = True
@@ -76,7 +82,8 @@ class ErrorFrames(Fault):
         if n <= 0:
             return frames
         out = list(frames)
-        out.extend(can.Message(timestamp=t_s, is_error_frame=True, check=False) for _ in range(n))
+        out.extend(can.Message(timestamp=t_s, arbitration_id=CAN_ERR_BUSERROR, is_error_frame=True, check=False)
+                   for _ in range(n))
         self.touch(t_s, k, None, f"inserted {n} error frame(s)", n=n)
         return out
 

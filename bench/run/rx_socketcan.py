@@ -31,6 +31,7 @@ import can
 CAN_RAW = 1
 SOL_CAN_RAW = 101
 CAN_RAW_FD_FRAMES = 5
+CAN_RAW_ERR_FILTER, CAN_ERR_MASK = 2, 0x1FFFFFFF  # every error class, as python-can's SocketcanBus receives them
 SO_TIMESTAMPNS = 35
 SO_RXQ_OVFL = 40
 SO_RCVBUFFORCE = 33
@@ -85,6 +86,8 @@ class DropCountingReader:
             if fd:
                 self._sock.setsockopt(SOL_CAN_RAW, CAN_RAW_FD_FRAMES, 1)
             self._sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            # error frames too (recorded and counted as in process, never decoded)
+            self._sock.setsockopt(SOL_CAN_RAW, CAN_RAW_ERR_FILTER, struct.pack("=I", CAN_ERR_MASK))
             try:
                 self._sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
                 self._ovfl = True

@@ -85,7 +85,7 @@ ALIGNED, FAULT = 3, 4
 # when the DUT's ticks ran: the same frames give the same counts. Left out, with the reason:
 # unknown_ids (the shim process filters unknown IDs in the kernel; in process it sees them), samples_held /
 # samples_discarded / resyncs / ins_sent / overload_ticks / frames_received (tick timing, publication rate)
-SAME_COUNTERS = ("imu_frames", "status_frames", "crc_errors", "length_errors", "counter_errors", "repeated_frames",
+SAME_COUNTERS = ("imu_frames", "status_frames", "error_frames", "crc_errors", "length_errors", "counter_errors", "repeated_frames",
                  "e2e_frames_lost", "imu_samples_complete", "imu_samples_valid", "imu_samples_lost",
                  "imu_samples_incomplete", "imu_samples_repeated", "imu_samples_out_of_sequence", "implausible",
                  "faults", "restarts", "status_valid")
@@ -218,6 +218,29 @@ def _frame(m: can.Message) -> tuple:
     return (False, m.arbitration_id, bool(m.is_extended_id), bytes(m.data))
 
 
+STATUS_ID = C.spec("IMU_STATUS").frame_id
+KNOWN_IDS = {s.frame_id for s in C.messages}
+
+
+def _canonical(seq: list[tuple]) -> list[tuple]:
+    """The frames a fault adds to a sample (error frames, a flood's unknown IDs) after the sample's
+    status frame. In process they follow every frame of the sample; live, the gateway adds them once
+    the sample's last imu_sample message has arrived (bench.gateway.live: it cannot wait for a
+    status frame that comes only every tenth sample), i.e. just before the status frame. Only the
+    order of those two differs, nothing a receiver checks: it is normalised on both sides."""
+    out, added = [], []
+    for t in seq:
+        if t[0] or t[1] not in KNOWN_IDS:
+            added.append(t)
+            continue
+        if t[1] == STATUS_ID:
+            out += [t, *added]
+        else:
+            out += [*added, t]
+        added = []
+    return out + added
+
+
 def _log(path: Path) -> list[can.Message]:
     return list(can.LogReader(str(path)))
 
@@ -265,10 +288,10 @@ def test_candump_vcan1_is_vcan0_with_the_faults_applied(xrun):
     sent = [m for m in side_imu if not m.is_error_frame and m.arbitration_id in IMU_IDS]
     assert len(sent) == xrun.res["run"]["imu_sent"]  # candump saw every frame the emulator sent
     expected, faults = _reapply(sent, xrun.scenario)
-    got = _not_ins(side_dut)
-    assert len(got) == len(expected), (len(got), len(expected))
-    first = next((i for i, (a, b) in enumerate(zip(got, _not_ins(expected))) if a != b), None)
-    assert first is None, f"vcan1 differs from vcan0 + faults at frame {first}: {got[first]} vs {_not_ins(expected)[first]}"
+    got, want = _canonical(_not_ins(side_dut)), _canonical(_not_ins(expected))
+    assert len(got) == len(want), (len(got), len(want))
+    first = next((i for i, (a, b) in enumerate(zip(got, want)) if a != b), None)
+    assert first is None, f"vcan1 differs from vcan0 + faults at frame {first}: {got[first]} vs {want[first]}"
     # the faults applied here touched what the gateway's log says it touched
     for f, rec in zip(faults, xrun.manifest["faults"]):
         mine = f.record()
@@ -278,7 +301,7 @@ def test_candump_vcan1_is_vcan0_with_the_faults_applied(xrun):
 def test_candump_vcan1_is_the_in_process_wire_and_the_dut_frames_pass_untouched(xrun):
     side_imu, side_dut = _log(xrun.dumps["imu"]), _log(xrun.dumps["dut"])
     # what the DUT got across processes is what it got in process: the same frames, faults applied
-    assert _not_ins(side_dut) == _not_ins(_log(xrun.ref_log))
+    assert _canonical(_not_ins(side_dut)) == _canonical(_not_ins(_log(xrun.ref_log)))
     # the other direction: the DUT's frames on vcan0 are its frames on vcan1, in order, untouched
     ins_dut = [_frame(m) for m in side_dut if not m.is_error_frame and m.arbitration_id in INS_IDS]
     ins_imu = [_frame(m) for m in side_imu if not m.is_error_frame and m.arbitration_id in INS_IDS]
