@@ -44,6 +44,7 @@ CASES: dict[str, Callable[[bool], list[dict]]] = {
     "socketcan": socketcan_rows,
     "emulator": emulator_rows,
     "modes": lambda quick: __import__("bench.perf.modes", fromlist=["modes_rows"]).modes_rows(quick),
+    "gateway_runs": lambda quick: __import__("bench.perf.gateway_runs", fromlist=["gateway_rows"]).gateway_rows(quick),
     "campaign": lambda quick: __import__("bench.perf.campaign", fromlist=["campaign_rows"]).campaign_rows(quick),
 }
 
