@@ -19,7 +19,8 @@ asserted:
 
 Pacing: the run goes at ``SPEEDS[0]`` first and its own facts say whether the host kept up (no
 kernel drop on either side, every IMU frame on vcan0 through the gateway, transmitter and DUT
-lateness within one period: :func:`gateway_kept_up`); if not, once more at 1x. The wire checks
+lateness within one period: :func:`gateway_kept_up`); if not, once more at 1x, unless its own
+lateness says 1x cannot be kept either (:func:`_worth_slower`). The wire checks
 hold whatever the pace (the gateway is sample-exact); the DUT's reactions are compared only for a
 run that kept up (a DUT whose ticks ran late regroups samples), else skipped with the figures.
 """
@@ -122,6 +123,18 @@ def gateway_kept_up(res: dict | None, speed: float) -> tuple[bool, str]:
     return (not bad), ("kept up" if not bad else "; ".join(bad))
 
 
+def _worth_slower(res: dict | None, speed: float, slower: float) -> bool:
+    """Whether a run at ``speed`` that did not keep up could keep up at ``slower``. A transmitter
+    that gets a fraction a of the CPU it needs falls behind by (1 - a) of the wall time, so after
+    the run's D / speed wall seconds it is late by (1 - a) D / speed; at ``slower`` it needs
+    slower / speed of that CPU, which is enough only if a >= slower / speed, i.e. if it ended at
+    most (1 - slower / speed) D / speed late. A later one is no use retrying (the tier stays cheap)."""
+    if speed <= slower:
+        return False
+    late = ((res or {}).get("run") or {}).get("tx_late_max_s")
+    return late is not None and late <= (1.0 - slower / speed) * DURATION_S / speed
+
+
 @dataclass
 class XRun:
     speed: float
@@ -181,7 +194,7 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
                 logs = list((d / ch).glob("candump-*.log"))
                 assert len(logs) == 1, logs
                 dumps[side] = logs[0]
-            if kept:
+            if kept or not _worth_slower(res, speed, SPEEDS[-1]):
                 break
     finally:
         out, _ = ref.communicate(timeout=600)
@@ -302,12 +315,14 @@ def test_candump_vcan1_is_the_in_process_wire_and_the_dut_frames_pass_untouched(
     side_imu, side_dut = _log(xrun.dumps["imu"]), _log(xrun.dumps["dut"])
     # what the DUT got across processes is what it got in process: the same frames, faults applied
     assert _canonical(_not_ins(side_dut)) == _canonical(_not_ins(_log(xrun.ref_log)))
-    # the other direction: the DUT's frames on vcan0 are its frames on vcan1, in order, untouched
+    # the other direction: the DUT's frames on vcan0 are its frames on vcan1, in order, untouched, from
+    # the moment the gateway was forwarding (the DUT shim starts first and publishes from then on); the
+    # DUT is stopped before the gateway, so its last frame reached vcan0
     ins_dut = [_frame(m) for m in side_dut if not m.is_error_frame and m.arbitration_id in INS_IDS]
     ins_imu = [_frame(m) for m in side_imu if not m.is_error_frame and m.arbitration_id in INS_IDS]
-    assert ins_dut and ins_imu == ins_dut
+    assert ins_imu and ins_imu == ins_dut[len(ins_dut) - len(ins_imu):]
     gw = xrun.res["run"]["gateway"]["summary"]
-    assert gw["ins_to_imu"]["received"] == gw["ins_to_imu"]["sent"] == len(ins_dut)
+    assert gw["ins_to_imu"]["received"] == gw["ins_to_imu"]["sent"] == len(ins_imu)
 
 
 # ----------------------------------------------------------------------------- the DUT's reactions
