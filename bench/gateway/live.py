@@ -23,14 +23,15 @@ belongs to, so :class:`LiveFaults` reads it off the frame:
 from __future__ import annotations
 
 import math
-from typing import Sequence
-
-import can
+from typing import TYPE_CHECKING, Sequence
 
 import dbc
 from dbc import wire
 from bench.faults import Fault
 from bench.gateway.plan import Trigger
+
+if TYPE_CHECKING:  # frames are python-can's; this module only reads them
+    import can
 
 __all__ = ["LiveFaults", "TriggerWatch"]
 

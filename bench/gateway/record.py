@@ -22,11 +22,13 @@ from __future__ import annotations
 import queue
 import threading
 from pathlib import Path
-
-import can
+from typing import TYPE_CHECKING
 
 from bench.run.recorder import Manifest
 from bench.store.rundir import RunDir, claim
+
+if TYPE_CHECKING:  # frames are python-can's; this module only reads them
+    import can
 
 __all__ = ["FROM_LOG", "GatewayRecord", "MANIFEST", "TO_LOG", "candump_line"]
 
