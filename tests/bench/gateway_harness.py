@@ -83,19 +83,26 @@ def drain(bus: can.BusABC, n: int, quiet_s: float = 0.5) -> list[can.Message]:
     return out
 
 
-def imu_frames(layout: str, samples: range, *, status_every: int = 10) -> list[can.Message]:
-    """The IMU's frames for ``samples`` (k from 1 as the emulator counts), a status frame every ``status_every``."""
+def imu_samples(layout: str, samples: range, *, status_every: int = 10) -> list[list[can.Message]]:
+    """The IMU's frames for ``samples`` (k from 1 as the emulator counts), one list per sample as its
+    transmitter sends them: the sample's frames, then a status frame every ``status_every`` samples."""
     c = dbc.load(layout)
     enc = c.encoder()
-    frames = []
+    out = []
     status = {"TimeTag": 0, "GyroTemp": 25.0, "AccelTemp": 25.0, "WarmingUp": 0, "GyroBitFail": 0, "AccelBitFail": 0,
               "DitherRaw": 0}
     for k in samples:
         t = k / 100.0
-        frames += enc.encode_stream("imu_sample", imu_signals(k), timestamp=t)
+        frames = enc.encode_stream("imu_sample", imu_signals(k), timestamp=t)
         if k % status_every == 0:
             frames += enc.encode_stream("imu_status", {**status, "TimeTag": k * 10}, timestamp=t)
-    return frames
+        out.append(frames)
+    return out
+
+
+def imu_frames(layout: str, samples: range, *, status_every: int = 10) -> list[can.Message]:
+    """:func:`imu_samples`, one list."""
+    return [f for group in imu_samples(layout, samples, status_every=status_every) for f in group]
 
 
 def key(m: can.Message) -> tuple:
