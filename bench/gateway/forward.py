@@ -215,13 +215,13 @@ class Gateway:
             if m.is_error_frame:
                 d.error_frames_received += 1
                 continue
+            if watch is not None:  # before the send: once the frame is on the IMU's bus, its trigger has fired
+                watch(m, wall())
             if self._send(dst, m, d):
                 d.sent += 1
                 if rec is not None:
                     rec("imu", m, wall(), False)
             d.latency.add(clock() - t0)
-            if watch is not None:  # after the send: the trigger costs the frame nothing
-                watch(m, wall())
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict:

@@ -120,3 +120,62 @@ def test_each_kind_sends_the_in_process_frames_and_records_what_it_changed(tmp_p
     if table["kind"] in ("drop", "corrupt", "corrupt_valid_crc", "wrong_dlc", "wrong_id", "wrong_data_id",
                          "jump_counter", "stall"):
         assert len(missing) == live["frames_touched"]
+
+
+def _ins_state(enc, align_state: str, sample_counter: int) -> can.Message:
+    sig = C.spec("INS_STATE")
+    value = next(s for s in sig.signals if s.name == "AlignState").label_value(align_state)
+    return enc.encode("INS_STATE", {"SampleCounter": sample_counter, "AlignState": value, "ElapsedTime": 0.0,
+                                    "FaultImuInvalid": 0, "FaultSampleLoss": 0, "FaultImplausible": 0,
+                                    "FaultTimeout": 0, "FaultImuBit": 0, "HeadingAveraged": 0, "AlignMode": 0})
+
+
+@pytest.mark.parametrize("per_fault", [False, True], ids=["file trigger", "fault's own trigger"])
+def test_a_trigger_read_off_the_bus_starts_the_window(tmp_path, per_fault):
+    """start 0.05 s after INS_STATE reports FINE: the window opens on the IMU sample the INS frame
+    names (its SampleCounter) + after_s + start_s, whenever the gateway happens to see it."""
+    trigger = '{}message = "INS_STATE"\nsignal = "AlignState"\nequals = "FINE"\nafter_s = 0.05\n'
+    fault = '[[faults]]\nkind = "drop"\ntarget = "IMU_GYRO_X"\nstart_s = 0.02\ncount = 3\n'
+    text = (fault + trigger.format("[faults.trigger]\n")) if per_fault else (trigger.format("[trigger]\n") + fault)
+    ff = tmp_path / "faults.toml"
+    ff.write_text(text)
+    groups = imu_samples("classic", range(1, N + 1), status_every=N + 1)
+    enc = C.encoder()
+    k_fine = 8  # the INS frame says: computed from IMU sample 8
+    with running_gateway(tmp_path, faults=ff, record=tmp_path / "rec") as g:
+        for frames in groups[:12]:  # the IMU is 4 samples ahead of the INS report when it arrives
+            for m in frames:
+                g.imu.send(m)
+        before = drain(g.ins, 12 * 6)
+        g.ins.send(_ins_state(enc, "COARSE", 7))  # not the trigger's value
+        g.ins.send(_ins_state(enc, "FINE", k_fine))
+        assert len(drain(g.imu, 2)) == 2  # on the IMU side: the gateway has seen it
+        for frames in groups[12:]:
+            for m in frames:
+                g.imu.send(m)
+        after = drain(g.ins, (N - 12) * 6)
+    assert len(before) == 12 * 6  # nothing dropped before the trigger, though start_s + after_s < 0.12 s
+    t_window = k_fine * DT + 0.05 + 0.02  # sample 15
+    k_first = round(t_window * RATE)
+    dropped = sorted(set(range(13, N + 1)) - {dbc.wire.raw_value(dbc.wire.signal_of(C.spec("IMU_GYRO_X"), "SampleCounter"),
+                                                                 bytes(m.data)) for m in after if m.arbitration_id == 0x100})
+    assert dropped == [k_first, k_first + 1, k_first + 2]
+    (rec,) = json.loads((tmp_path / "rec" / MANIFEST).read_text())["faults"]
+    assert rec["trigger"]["fired"] and rec["trigger"]["fired_k"] == k_fine
+    assert rec["window_start_t_s"] == pytest.approx(t_window) and rec["start_s"] == pytest.approx(0.02)
+    assert [t["k"] for t in rec["touched"]] == dropped
+
+
+def test_a_trigger_that_never_fires_leaves_the_frames_alone(tmp_path):
+    ff = tmp_path / "faults.toml"
+    ff.write_text('[trigger]\nmessage = "INS_STATE"\nsignal = "AlignState"\nequals = "ALIGNED"\n'
+                  '[[faults]]\nkind = "stall"\nduration_s = 1.0\n')
+    sent = [f for g in imu_samples("classic", range(1, 21)) for f in g]
+    with running_gateway(tmp_path, faults=ff, record=tmp_path / "rec") as g:
+        g.ins.send(_ins_state(C.encoder(), "FINE", 1))
+        for m in sent:
+            g.imu.send(m)
+        got = drain(g.ins, len(sent))
+    assert [key(m) for m in got] == [key(m) for m in sent]
+    (rec,) = json.loads((tmp_path / "rec" / MANIFEST).read_text())["faults"]
+    assert rec["trigger"]["fired"] is False and rec["frames_touched"] == 0 and rec["window_start_t_s"] is None
