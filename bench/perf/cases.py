@@ -45,6 +45,7 @@ CASES: dict[str, Callable[[bool], list[dict]]] = {
     "emulator": emulator_rows,
     "modes": lambda quick: __import__("bench.perf.modes", fromlist=["modes_rows"]).modes_rows(quick),
     "campaign": lambda quick: __import__("bench.perf.campaign", fromlist=["campaign_rows"]).campaign_rows(quick),
+    "gateway": lambda quick: __import__("bench.perf.gateway", fromlist=["gateway_rows"]).gateway_rows(quick),
 }
 
 
