@@ -9,8 +9,8 @@ by a sequence number in the frame). The forwarder is either the gateway
 fault path runs) or the baseline: ``while: m = a.recv(); b.send(m)``. The three run one after
 the other in the same process. Target (issue 17): p99 below 1 ms at 100 Hz classic.
 
-Over SocketCAN the same rows need the gateway as its own process in a provider session; that is
-not measured here yet (the row says so).
+Over SocketCAN (:mod:`bench.perf.gateway_socketcan`): the gateway, the plain loop and the kernel's
+``cangw`` as processes between vcan0 and vcan1, natively or in the user-mode Linux guest.
 """
 
 from __future__ import annotations
@@ -121,6 +121,6 @@ def gateway_rows(quick: bool) -> list[dict]:
             rows.append(row(CASE, f"forwarding latency {stat[:-3]}, gateway ({what})", g[stat], "ms",
                             f"plain python-can recv/send loop, {stat[:-3]}", base[stat], better=LOWER, target=target,
                             met=(g[stat] < 1.0 and lost == 0) if stat == "p99_ms" else None, note=note))
-    rows.append(row(CASE, "forwarding latency over SocketCAN", None, "ms", "", None,
-                    note="not measured yet: needs the gateway as its own process in a bench.socketcan session"))
-    return rows
+    from bench.perf.gateway_socketcan import gateway_socketcan_rows
+
+    return rows + gateway_socketcan_rows(quick)

@@ -130,3 +130,23 @@ def test_bad_input_is_one_line_and_exit_2_before_any_frame(tmp_path, capsys, wha
     assert status == 2, (status, err)
     assert len(err) == 1 and words in err[0] and "Traceback" not in err[0], err
     assert not (tmp_path / "ready").exists()  # it never got as far as forwarding
+
+
+def test_the_log_lines_are_python_cans_candump_format(tmp_path):
+    """The record's line builder against python-can's own writer, frame for frame (every frame type)."""
+    from bench.gateway.record import candump_line
+
+    frames = imu_frames("classic", range(1, 3)) + imu_frames("fd", range(1, 3)) + [
+        can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\x01"),
+        can.Message(arbitration_id=0x123, is_extended_id=False, is_remote_frame=True, dlc=3),
+        can.Message(is_error_frame=True, data=b"")]
+    for i, f in enumerate(frames):
+        f.timestamp = 100.0 + i
+        f.is_rx = i % 2 == 0
+    ref = tmp_path / "ref.log"
+    w = can.CanutilsLogWriter(ref, channel="can7")
+    for f in frames:
+        f.channel = None
+        w.on_message_received(f)
+    w.stop()
+    assert "".join(candump_line(f, f.timestamp, "can7", f.is_rx) for f in frames) == ref.read_text()
