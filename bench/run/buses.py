@@ -91,11 +91,39 @@ class BusSpec:
 
 
 def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
-    """can.Bus for the spec; a bus that cannot be opened raises BusError naming interface and channel."""
+    """can.Bus for the spec; a bus that cannot be opened raises BusError naming interface and channel.
+    On SocketCAN its socket gets the large receive buffer of the bench's own reader
+    (:func:`large_receive_buffer`)."""
     try:
-        return program.open_bus(spec.bus_kwargs(), **kwargs)
+        bus = program.open_bus(spec.bus_kwargs(), **kwargs)
     except program.BusOpenError as err:
         raise BusError(str(err)) from err
+    large_receive_buffer(bus)
+    return bus
+
+
+def large_receive_buffer(bus, rcvbuf_bytes: int | None = None) -> int | None:
+    """Enlarge a python-can SocketCAN bus's receive buffer (``SO_RCVBUFFORCE`` as root, past
+    ``net.core.rmem_max``, else ``SO_RCVBUF``) to the drop-counting reader's: the kernel's default
+    holds a few hundred frames, which a reader starved of CPU for a fraction of a second (the
+    gateway's forwarding threads in a one-CPU guest) loses. Returns the size granted, None for a
+    bus without a socket (other interfaces)."""
+    import socket
+
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket) or sock.family != getattr(socket, "AF_CAN", None):
+        return None
+    from bench.run.rx_socketcan import DEFAULT_RCVBUF_BYTES, SO_RCVBUFFORCE
+
+    n = int(rcvbuf_bytes or DEFAULT_RCVBUF_BYTES)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, n)
+    except OSError:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, n)
+        except OSError:
+            pass
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 def open_recording_bus(spec: BusSpec):

@@ -20,9 +20,9 @@ asserted:
 Pacing: the run goes at ``SPEEDS[0]`` first and its own facts say whether the host kept up (no
 kernel drop on either side, every IMU frame on vcan0 through the gateway, transmitter and DUT
 lateness within one period: :func:`gateway_kept_up`); if not, once more at 1x, unless its own
-lateness says 1x cannot be kept either (:func:`_worth_slower`). The wire checks
-hold whatever the pace (the gateway is sample-exact); the DUT's reactions are compared only for a
-run that kept up (a DUT whose ticks ran late regroups samples), else skipped with the figures.
+lateness says 1x cannot be kept either (:func:`_worth_slower`). The wire checks hold at any pace
+as long as no frame was lost on the way (:func:`_require_lossless`); the DUT's reactions are
+compared only for a run that kept up. Either is skipped with the host's figures otherwise.
 """
 
 from __future__ import annotations
@@ -206,17 +206,31 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
     return x
 
 
+def _require_lossless(xrun) -> None:
+    """The wire checks hold at any pace, as long as no frame was lost on the way (a starved reader
+    loses frames in the kernel): every frame the emulator sent was received by the gateway, and
+    neither of the bench's readers lost one. Otherwise skipped, with the figures."""
+    r = xrun.res["run"]
+    a = (((r.get("gateway") or {}).get("summary") or {}).get("imu_to_ins") or {})
+    if a.get("received") != r.get("imu_sent") or xrun.res["frames"].get("rx_dropped_frames") != 0:
+        pytest.skip(f"frames were lost on the way on this host (emulator sent {r.get('imu_sent')}, gateway received "
+                    f"{a.get('received')}, kernel drops at the bench {xrun.res['frames'].get('rx_dropped_frames')}): "
+                    f"{xrun.line()}")
+
+
 def _touches(rec: dict) -> list[tuple]:
     return [(t["k"], round(t["t_s"], 6), t["frame_id"], t["message"], t["action"]) for t in rec["touched"]]
 
 
 def test_the_gateways_fault_log_is_the_in_process_runs(xrun):
+    assert xrun.manifest["status"] == "complete" and xrun.res["run"]["layout"] == "gateway"
+    assert [r["kind"] for r in xrun.manifest["faults"]] == [f["kind"] for f in FAULTS]
+    _require_lossless(xrun)
     recs, ref = xrun.manifest["faults"], xrun.ref_manifest["faults"]
-    assert [r["kind"] for r in recs] == [f["kind"] for f in FAULTS] == [r["kind"] for r in ref]
+    assert [r["kind"] for r in recs] == [r["kind"] for r in ref]
     for r, q in zip(recs, ref):
         assert r["frames_touched"] == q["frames_touched"] > 0, r["kind"]
         assert _touches(r) == _touches(q), r["kind"]  # the same samples, frames and actions
-    assert xrun.manifest["status"] == "complete" and xrun.res["run"]["layout"] == "gateway"
 
 
 # ----------------------------------------------------------------------------- the wire: candump on both sides
@@ -297,6 +311,7 @@ def _reapply(imu_frames: list[can.Message], scenario) -> tuple[list[can.Message]
 
 
 def test_candump_vcan1_is_vcan0_with_the_faults_applied(xrun):
+    _require_lossless(xrun)
     side_imu, side_dut = _log(xrun.dumps["imu"]), _log(xrun.dumps["dut"])
     sent = [m for m in side_imu if not m.is_error_frame and m.arbitration_id in IMU_IDS]
     assert len(sent) == xrun.res["run"]["imu_sent"]  # candump saw every frame the emulator sent
@@ -312,6 +327,7 @@ def test_candump_vcan1_is_vcan0_with_the_faults_applied(xrun):
 
 
 def test_candump_vcan1_is_the_in_process_wire_and_the_dut_frames_pass_untouched(xrun):
+    _require_lossless(xrun)
     side_imu, side_dut = _log(xrun.dumps["imu"]), _log(xrun.dumps["dut"])
     # what the DUT got across processes is what it got in process: the same frames, faults applied
     assert _canonical(_not_ins(side_dut)) == _canonical(_not_ins(_log(xrun.ref_log)))
