@@ -177,8 +177,10 @@ class ImuSide:
     (bench.run.rx_socketcan: the kernel's receive buffer absorbs the time between drains)."""
 
     def __init__(self, spec: BusSpec, path: Path):
+        """Opens the bus (a channel that does not exist fails here, before any file is written);
+        the log is created by :meth:`start`."""
         self.bus = open_recording_bus(spec)
-        self.recorder = Recorder(path)
+        self.recorder = None
         self.path = Path(path)
         self.imu_ids: frozenset = frozenset()
         self.imu_frames = 0
@@ -188,6 +190,10 @@ class ImuSide:
     def watch_ids(self, ids) -> None:
         """The frame IDs the IMU sends (counted separately: the emulator's frames before the gateway)."""
         self.imu_ids = frozenset(ids)
+
+    def start(self) -> None:
+        """Create the log (after the run's manifest)."""
+        self.recorder = Recorder(self.path)
 
     def drain(self, limit: int = 10_000) -> int:
         """Read what is queued now (at most ``limit`` frames); the number read."""
@@ -207,8 +213,10 @@ class ImuSide:
             return
         self._closed = True
         try:
-            self.drain()
+            if self.recorder is not None:
+                self.drain()
         finally:
-            self.recorder.close()
+            if self.recorder is not None:
+                self.recorder.close()
             self.rx_dropped = rx_dropped_frames(self.bus)
             self.bus.shutdown()

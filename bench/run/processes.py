@@ -81,18 +81,21 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
     bus = open_recording_bus(dut_spec)  # the bench listens where the DUT does: what it got, faults applied
     imu_side = None
     try:
-        if via_gateway:
+        if via_gateway:  # the IMU's side too: the emulator's frames before the gateway
             imu_side = gateway_link.ImuSide(spec, out / gateway_link.imu_side_log_name(opts.log_name))
             imu_side.watch_ids(contract.spec(n).frame_id for s in ("imu_sample", "imu_status")
                                for n in contract.streams.get(s, ()))
+        manifest = Manifest(out / "manifest.json", manifest_content(scenario, contract, opts, "across-processes"))
+        faults = wiring.faults(scenario, contract, manifest) if via_gateway else []  # definitions, before any frame
+        if via_gateway:
+            imu_side.start()
+            manifest.update(dut_interface=dut_spec.describe(), imu_side_log=imu_side.path.name,
+                            gateway_record=gateway_link.GATEWAY_DIR)
     except BaseException:
         bus.shutdown()
+        if imu_side is not None:
+            imu_side.close()
         raise
-    manifest = Manifest(out / "manifest.json", manifest_content(scenario, contract, opts, "across-processes"))
-    faults = wiring.faults(scenario, contract, manifest) if via_gateway else []  # their definitions, before any frame
-    if via_gateway:
-        manifest.update(dut_interface=dut_spec.describe(), imu_side_log=imu_side.path.name,
-                        gateway_record=gateway_link.GATEWAY_DIR)
     imu_json = out / "emulator-config.json"
     imu_json.write_text(json.dumps(wiring.imu_config(scenario).to_dict(), indent=2) + "\n")
     procs: dict[str, subprocess.Popen] = {}

@@ -400,3 +400,12 @@ def test_each_kinds_reaction_across_processes(xrun):
     flood_id = next(r for r in xrun.manifest["faults"] if r["kind"] == "flood")["parameters"]["id"]
     assert sum(1 for m in dut_side if not m.is_error_frame and m.arbitration_id == flood_id) == touched["flood"]
     assert sum(1 for m in dut_side if m.is_error_frame) == touched["error_frames"]
+
+
+def test_a_missing_dut_channel_is_one_line_and_exit_status_2(socketcan_session, tmp_path):
+    out = tmp_path / "run"
+    r = socketcan_session.run(_bench("run", "paper-fig6-8", "-i", "socketcan", "-c", socketcan_session.channels[0],
+                                     "--dut-channel", "vcan9", "--out", str(out)), timeout_s=120)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "vcan9" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists() or not [n for n in out.iterdir() if n.name != ".lock"]  # nothing written
