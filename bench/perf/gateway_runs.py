@@ -108,14 +108,15 @@ def gateway_rows(quick: bool) -> list[dict]:
     if st.kind == "none":
         return [row(CASE, "zero loss at 1x through the gateway", None, "", "", None,
                     note=f"no SocketCAN provider here: {st.reason}")]
-    duration_s = 6.0 if quick else 30.0
+    # quick: both layouts still (the figure issue 17 asks for), shorter runs, two speeds
+    duration_s = 8.0 if quick else 30.0
     speeds = (1.0, 2.0) if quick else (1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
     rows = []
     work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-gateway-"))
     try:
         with SocketCANSession(DEFAULT_CHANNELS) as s:
             where = s.kind + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
-            for layout, scenario in SCENARIOS[: 1 if quick else 2]:
+            for layout, scenario in SCENARIOS:
                 ok_gw, why_gw, res = _attempt(s, scenario, work / layout / "gw1", speed=1.0, duration_s=duration_s,
                                               gateway=True)
                 ok_one, why_one, _ = _attempt(s, scenario, work / layout / "one1", speed=1.0, duration_s=duration_s,
