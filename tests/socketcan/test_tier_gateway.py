@@ -344,8 +344,15 @@ def test_candump_vcan1_is_the_in_process_wire_and_the_dut_frames_pass_untouched(
 # ----------------------------------------------------------------------------- the DUT's reactions
 
 def _states(log: Path) -> list[tuple[int, int, dict]]:
+    """(SampleCounter, AlignState, signals) of the DUT's INS_STATE records up to the sender's restart
+    (after it the IMU's SampleCounter starts again from 1: the records from there on are cut off)."""
     asm = dbc.RecordAssembler(C, ("ins_state",))
-    return [(r.sample_counter, r.signals["AlignState"], r.signals) for r in asm.feed_all(_log(log))]
+    out = []
+    for r in asm.feed_all(_log(log)):
+        if out and r.sample_counter < out[-1][0]:
+            break
+        out.append((r.sample_counter, r.signals["AlignState"], r.signals))
+    return out
 
 
 def _require_kept_up(xrun) -> None:
