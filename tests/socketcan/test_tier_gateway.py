@@ -14,8 +14,11 @@ asserted:
   bench.faults applied here, independently, to candump's vcan0 log give candump's vcan1 log frame
   for frame, with the same touch records as the gateway's log; and vcan1's IMU frames are the
   in-process run's recorded frames; the DUT's frames pass the other way untouched;
-- the DUT's reactions are the in-process run's (its loss and error counters, its FAULT and its
-  recovery) and each kind's reaction of tests/bench/test_faults.py holds across processes.
+- the DUT's receive checks count what they count in process (CRC, length, counter errors, repeated
+  frames, error frames, samples assembled), each kind's share told apart by the fault log;
+- for a run that kept up, the DUT's reactions are the in-process run's (samples used and lost,
+  plausibility, its FAULT and recovery, its alignment states and the verdict) and each kind's
+  reaction of tests/bench/test_faults.py holds across processes.
 
 Pacing: the run goes at ``SPEEDS[0]`` first and its own facts say whether the host kept up (no
 kernel drop on either side, every IMU frame on vcan0 through the gateway, transmitter and DUT
@@ -82,14 +85,16 @@ FAULTS = [  # windows 0.3 s apart or more: each reaction is over (E2E window 8 s
 DURATION_S = 12.0  # room after the restart for the DUT to resynchronise (restart_valid_s = 1 s)
 SPEEDS = (2.0, 1.0)  # UML keeps 4x classic on one channel; the gateway is a fourth process: half of it
 ALIGNED, FAULT = 3, 4
-# counters that depend on the frames alone (E2E checks, assembly, plausibility, the fault policy), not on
-# when the DUT's ticks ran: the same frames give the same counts. Left out, with the reason:
-# unknown_ids (the shim process filters unknown IDs in the kernel; in process it sees them), samples_held /
-# samples_discarded / resyncs / ins_sent / overload_ticks / frames_received (tick timing, publication rate)
-SAME_COUNTERS = ("imu_frames", "status_frames", "error_frames", "crc_errors", "length_errors", "counter_errors", "repeated_frames",
-                 "e2e_frames_lost", "imu_samples_complete", "imu_samples_valid", "imu_samples_lost",
-                 "imu_samples_incomplete", "imu_samples_repeated", "imu_samples_out_of_sequence", "implausible",
-                 "faults", "restarts", "status_valid")
+# counters of the DUT's receive checks, frame by frame and per sample assembled: the same frames give
+# the same counts whenever its ticks run (seen equal even in a run whose host did not keep up)
+FRAME_COUNTERS = ("imu_frames", "status_frames", "error_frames", "crc_errors", "length_errors", "counter_errors",
+                  "repeated_frames", "e2e_frames_lost", "imu_samples_complete", "imu_samples_incomplete", "status_valid")
+# and what also depends on the DUT's time (the previous sample used, the fault policy, restarts), for a run
+# that kept up. Left out, with the reason: unknown_ids (the shim process filters unknown IDs in the kernel;
+# in process it sees them), samples_held / samples_discarded / resyncs / ins_sent / overload_ticks /
+# frames_received (tick timing, publication rate)
+SAME_COUNTERS = (*FRAME_COUNTERS, "imu_samples_valid", "imu_samples_lost", "imu_samples_repeated",
+                 "imu_samples_out_of_sequence", "implausible", "faults", "restarts")
 
 
 def _bench(*args: str) -> list[str]:
@@ -357,11 +362,38 @@ def _states(log: Path) -> list[tuple[int, int, dict]]:
 
 def _require_kept_up(xrun) -> None:
     if not xrun.kept:
-        pytest.skip(f"the host did not keep up ({xrun.line()}): the DUT's ticks ran late, its reactions depend "
-                    f"on when; the wire checks above still hold")
+        pytest.skip(f"the host did not keep up ({xrun.line()}): the DUT's ticks ran late, and when it faults and "
+                    f"restarts depends on them; the wire and frame checks still hold")
+
+
+def test_the_dut_checks_every_frame_as_in_process(xrun):
+    """What the DUT's receive checks count frame by frame (E2E CRC, length, counter, sample assembly)
+    depends on the frames alone, not on when its ticks ran: with the same frames (no frame lost on
+    the way), the same counts as in process, at any pace. And each kind's share, from the fault log."""
+    _require_lossless(xrun)
+    c, ref = xrun.res["dut_counters"], xrun.ref["dut_counters"]
+    assert {k: c[k] for k in FRAME_COUNTERS} == {k: ref[k] for k in FRAME_COUNTERS}
+    touched = {r["kind"]: r["frames_touched"] for r in xrun.manifest["faults"]}
+    # bad CRC: the corrupted frame (stale CRC), the frame under another ID, the one with another Data ID
+    assert c["crc_errors"] == touched["corrupt"] + touched["wrong_id"] + touched["wrong_data_id"] == 3
+    assert c["length_errors"] == touched["wrong_dlc"] == 1
+    # REPEATED: the duplicate's copy and every frozen frame
+    assert c["repeated_frames"] == touched["duplicate"] + touched["freeze_counter"]
+    assert touched["freeze_counter"] == int(round(FREEZE_S * RATE)) - 1  # the first frame of the window sets it
+    # every error frame reached the DUT and was counted, never decoded
+    assert c["error_frames"] == touched["error_frames"]
+    # the flood's frames and the error frames are on the DUT's channel (candump); the shim process filters
+    # unknown IDs in the kernel, so they cost it nothing (its counts above are the in-process ones)
+    dut_side = _log(xrun.dumps["dut"])
+    flood_id = next(r for r in xrun.manifest["faults"] if r["kind"] == "flood")["parameters"]["id"]
+    assert sum(1 for m in dut_side if not m.is_error_frame and m.arbitration_id == flood_id) == touched["flood"]
+    assert sum(1 for m in dut_side if m.is_error_frame) == touched["error_frames"]
 
 
 def test_the_dut_reacts_as_in_process(xrun):
+    """Samples used or lost, plausibility, the fault policy and the alignment states: the in-process
+    run's, for a run that kept up."""
+    _require_lossless(xrun)
     _require_kept_up(xrun)
     dut, ref = xrun.res["dut_counters"], xrun.ref["dut_counters"]
     assert {k: dut[k] for k in SAME_COUNTERS} == {k: ref[k] for k in SAME_COUNTERS}
@@ -377,19 +409,14 @@ def test_the_dut_reacts_as_in_process(xrun):
 
 
 def test_each_kinds_reaction_across_processes(xrun):
-    """The reactions tests/bench/test_faults.py asserts in process, from the counters of the one
-    run (each kind's share told apart by the fault log: which kinds raise which counter)."""
+    """The reactions tests/bench/test_faults.py asserts in process that depend on the DUT's time
+    (plausibility against the previous sample used, faults, restarts), for a run that kept up."""
+    _require_lossless(xrun)
     _require_kept_up(xrun)
     c = xrun.res["dut_counters"]
     touched = {r["kind"]: r["frames_touched"] for r in xrun.manifest["faults"]}
-    # bad CRC: the corrupted frame (stale CRC), the frame under another ID, the one with another Data ID
-    assert c["crc_errors"] == touched["corrupt"] + touched["wrong_id"] + touched["wrong_data_id"] == 3
-    assert c["length_errors"] == touched["wrong_dlc"] == 1
     # plausibility catches the valid-CRC corruption (count 1 <= max_lost_samples: no fault)
     assert c["implausible"] == touched["corrupt_valid_crc"] == 1
-    # REPEATED: the duplicate's copy and every frozen frame
-    assert c["repeated_frames"] == touched["duplicate"] + touched["freeze_counter"]
-    assert touched["freeze_counter"] == int(round(FREEZE_S * RATE)) - 1  # the first frame of the window sets it
     # two faults, two restarts: the frozen counter's FaultSampleLoss, the sender's restart
     assert c["faults"] == 2 and c["restarts"] == 2 and c["resyncs"] >= 1
     states = _states(xrun.dumps["dut"])
@@ -401,12 +428,6 @@ def test_each_kinds_reaction_across_processes(xrun):
     # not latched: a fresh fine alignment once the stream was VALID for restart_valid_s
     again = [sc for sc, st, _ in states if st == 2 and fault[0][0] < sc < k_restart]
     assert again and (again[0] - fault[0][0]) * DT >= FC.restart_valid_s - INS_CYCLE_S
-    # the flood's frames and the error frames reached the DUT's channel (candump) and the DUT decoded
-    # nothing from them: its counters above are the in-process ones, where it saw every one of them
-    dut_side = _log(xrun.dumps["dut"])
-    flood_id = next(r for r in xrun.manifest["faults"] if r["kind"] == "flood")["parameters"]["id"]
-    assert sum(1 for m in dut_side if not m.is_error_frame and m.arbitration_id == flood_id) == touched["flood"]
-    assert sum(1 for m in dut_side if m.is_error_frame) == touched["error_frames"]
 
 
 def test_a_missing_dut_channel_is_one_line_and_exit_status_2(socketcan_session, tmp_path):
