@@ -437,3 +437,43 @@ def test_a_missing_dut_channel_is_one_line_and_exit_status_2(socketcan_session, 
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "vcan9" in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not out.exists() or not [n for n in out.iterdir() if n.name != ".lock"]  # nothing written
+
+
+STRAY = ("import os, sys\n"
+         "mark = sys.argv[1].encode()\n"
+         "for p in os.listdir('/proc'):\n"
+         "    if p.isdigit() and int(p) != os.getpid():\n"
+         "        try: a = open(f'/proc/{p}/cmdline', 'rb').read()\n"
+         "        except OSError: continue\n"
+         "        if mark in a and b'STRAY' not in a: print(p, a.replace(b'\\0', b' ')[:120])\n")
+
+
+def test_sigint_stops_every_child_and_the_run_is_interrupted_complete(socketcan_session, tmp_path):
+    """Ctrl-C during a run through the gateway: the bench stops the emulator, the DUT and the gateway
+    (none is left running), and every artifact is complete: result.json and the manifest say
+    "interrupted", the gateway's record is complete, the logs hold what was recorded."""
+    imu_ch, dut_ch = socketcan_session.channels[0], socketcan_session.channels[1]
+    out = tmp_path / "run"
+    scen = tmp_path / "faulty.toml"
+    scen.write_text(Path(BASE.source).read_text() + to_toml({"faults": FAULTS[:3]}))
+    h = socketcan_session.spawn(_bench("run", str(scen), "-i", "socketcan", "-c", imu_ch, "--dut-channel", dut_ch,
+                                       "--speed", "1.0", "--duration", "60", "--out", str(out), "--json",
+                                       str(tmp_path / "result.json"), "--quiet", "--no-plot"))
+    log = out / "frames.log"
+    deadline = time.monotonic() + 240
+    while not (log.exists() and log.read_bytes().count(b"\n") >= 200):  # frames through the gateway, recorded
+        assert h.poll() is None, h.stderr
+        assert time.monotonic() < deadline, "the run did not record 200 frames in 240 s"
+        time.sleep(0.1)
+    h.interrupt()
+    assert h.wait(120) == 130, h.stderr
+    assert h.stderr.strip().count("\n") == 0 and "Traceback" not in h.stderr, h.stderr
+    stray = socketcan_session.run([sys.executable, "-c", STRAY, str(out)], timeout_s=60)
+    assert stray.returncode == 0 and stray.stdout.strip() == "", f"children left running: {stray.stdout}"
+    res, manifest = read_json(tmp_path / "result.json"), read_json(out / "manifest.json")
+    assert res["verdict"] == "interrupted" and manifest["status"] == "interrupted"
+    assert manifest["frames_recorded"] == sum(1 for _ in can.LogReader(str(log))) >= 200
+    gw = read_json(out / "gateway" / "manifest.json")
+    assert gw["status"] == "interrupted" and gw["frames_logged"]["to.log"] > 0  # the gateway's record is complete
+    assert [r["kind"] for r in manifest["faults"]] == [f["kind"] for f in FAULTS[:3]]
+    assert (out / "frames-imu-side.log").stat().st_size > 0
