@@ -62,6 +62,17 @@ def gateway_sustained(result: Mapping | None, tx: Mapping | None = None) -> tupl
     return False, ", ".join(bad) + ("" if ok else f", {why}")
 
 
+def _facts(result: Mapping | None) -> str:
+    """The run's own figures: frames lost, kernel drops, the transmitter's lateness, the load."""
+    if not result:
+        return ""
+    f, r = result.get("frames") or {}, result.get("run") or {}
+    late = r.get("tx_late_p99_s")
+    return (f"; samples lost {f.get('imu_samples_lost')}, missing at the bench {f.get('bench_imu_samples_missing')}, "
+            f"kernel drops {f.get('rx_dropped_frames')}, transmitter lateness p99 "
+            f"{'-' if late is None else f'{late * 1e3:.1f} ms'}, CPU {r.get('cpu_per_imu_s')} s per IMU s")
+
+
 def _latency(result: Mapping | None) -> str:
     a = ((((result or {}).get("run") or {}).get("gateway") or {}).get("summary") or {}).get("imu_to_ins") or {}
     lat = a.get("latency_in_gateway") or {}
@@ -76,7 +87,7 @@ def _attempt(session, scenario, out_dir, *, speed, duration_s, gateway) -> tuple
                                          gateway=gateway)
     except subprocess.TimeoutExpired as err:
         return False, f"the run did not end within {err.timeout:.0f} s", None
-    if r.returncode not in (0, 1):
+    if r.returncode not in (0, 1, 3):  # 3: inconclusive (the host did not keep up), judged below with why
         return False, first_line(r.stderr) or f"exit status {r.returncode}", res
     ok, why = gateway_sustained(res, tx)
     return ok, why, res
@@ -90,11 +101,20 @@ def gateway_zero_loss_speed(session, scenario: str, speeds: Sequence[float], *, 
     for speed in speeds:
         ok, why, res = _attempt(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
                                 duration_s=duration_s, gateway=gateway)
-        lines.append(f"{speed:g}x {'sustained' if ok else 'not'} ({why}{_latency(res)})")
+        lines.append(f"{speed:g}x {'sustained' if ok else 'not'} ({why}{_facts(res)}{_latency(res)})")
         if not ok:
             break
         best = speed
     return best, lines
+
+
+def _load() -> str:
+    import os
+
+    try:
+        return f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    except OSError:
+        return "unknown"
 
 
 def gateway_rows(quick: bool) -> list[dict]:
@@ -119,13 +139,13 @@ def gateway_rows(quick: bool) -> list[dict]:
             for layout, scenario in SCENARIOS:
                 ok_gw, why_gw, res = _attempt(s, scenario, work / layout / "gw1", speed=1.0, duration_s=duration_s,
                                               gateway=True)
-                ok_one, why_one, _ = _attempt(s, scenario, work / layout / "one1", speed=1.0, duration_s=duration_s,
+                ok_one, why_one, res_one = _attempt(s, scenario, work / layout / "one1", speed=1.0, duration_s=duration_s,
                                               gateway=False)
                 rows.append(row(CASE, f"zero loss at 1x, {scenario} ({layout}): emulator -> gateway -> DUT shim over "
                                 f"{where}", 1.0 if ok_gw else 0.0, "1 = sustained", "the same on one channel, no gateway",
                                 1.0 if ok_one else 0.0, target="zero loss at 1x (issue 17)", met=ok_gw,
-                                note=f"{duration_s:g} s of IMU time; through the gateway: {why_gw}{_latency(res)}; "
-                                     f"one channel: {why_one}"))
+                                note=f"{duration_s:g} s of IMU time; load {_load()}; through the gateway: {why_gw}"
+                                     f"{_facts(res)}{_latency(res)}; one channel: {why_one}{_facts(res_one)}"))
             best_gw, lines_gw = gateway_zero_loss_speed(s, "paper-fig6-8", speeds, duration_s=duration_s,
                                                         work_dir=work / "ladder-gw")
             best_one, lines_one = gateway_zero_loss_speed(s, "paper-fig6-8", speeds, duration_s=duration_s,
