@@ -174,14 +174,11 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                     # INS cycle (in bus time) after its latest new output to publish the next, checked on
                     # every frame: a DUT that lags behind on a loaded host still delivers its outputs for
                     # the run's samples, while one that keeps publishing the same state must not keep the
-                    # run open. Through the gateway, the IMU's side says when every frame the emulator
-                    # sent has been read, and the DUT's side then only has to be quiet for the gateway's
-                    # own latency (GATEWAY_QUIET_S)
+                    # run open. Through the gateway the same holds on the DUT's side: a gateway that
+                    # fell behind still forwards what it has queued (its frames keep the DUT's side busy)
                     if imu_done_at is None:
                         k_latest = monitor.k_imu_latest
-                        if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S \
-                                or (imu_side is not None and now - last_imu_rx > GATEWAY_QUIET_S
-                                    and _imu_side_complete(imu_side, out)):
+                        if (k_latest is not None and k_latest >= n_total) or now - last_imu_rx > IMU_QUIET_S:
                             imu_done_at = now
                     elif now - max(imu_done_at, last_output_rx) > max(0.5, 0.3 / max(opts.speed, 1e-6)):
                         ended_by = "emulator ended"
@@ -228,15 +225,6 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
 
 
 GATEWAY_FACTS = ("status", "summary", "frames_logged", "log_write_error", "error")  # of its manifest, in result.json
-GATEWAY_QUIET_S = 0.3  # wall seconds: no IMU frame on the DUT's side after the IMU's side read every one
-
-
-def _imu_side_complete(imu_side, out: Path) -> bool:
-    """Every frame the emulator says it sent (its summary, written as it exits) read on the IMU's side."""
-    sent = _read_json(out / "emulator-summary.json").get("frames_sent")
-    return sent is not None and imu_side.imu_frames >= int(sent)
-
-
 def _gateway_facts(out: Path, faults, imu_side, rx_dropped_dut, gw_status) -> dict:
     """result.json's run facts of the gateway layout, and the fault records for the manifest: the
     gateway's own log (what it did to which frame), else the definitions with nothing counted."""
