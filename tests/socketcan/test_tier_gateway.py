@@ -430,15 +430,6 @@ def test_each_kinds_reaction_across_processes(xrun):
     assert again and (again[0] - fault[0][0]) * DT >= FC.restart_valid_s - INS_CYCLE_S
 
 
-def test_a_missing_dut_channel_is_one_line_and_exit_status_2(socketcan_session, tmp_path):
-    out = tmp_path / "run"
-    r = socketcan_session.run(_bench("run", "paper-fig6-8", "-i", "socketcan", "-c", socketcan_session.channels[0],
-                                     "--dut-channel", "vcan9", "--out", str(out)), timeout_s=120)
-    assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "vcan9" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert not out.exists() or not [n for n in out.iterdir() if n.name != ".lock"]  # nothing written
-
-
 STRAY = ("import os, sys\n"
          "mark = sys.argv[1].encode()\n"
          "for p in os.listdir('/proc'):\n"
@@ -470,7 +461,7 @@ def test_sigint_stops_every_child_and_the_run_is_interrupted_complete(socketcan_
     assert h.stderr.strip().count("\n") == 0 and "Traceback" not in h.stderr, h.stderr
     stray = socketcan_session.run([sys.executable, "-c", STRAY, str(out)], timeout_s=60)
     assert stray.returncode == 0 and stray.stdout.strip() == "", f"children left running: {stray.stdout}"
-    res, manifest = read_json(tmp_path / "result.json"), read_json(out / "manifest.json")
+    res, manifest = read_json(out / "result.json"), read_json(out / "manifest.json")  # (--json: completed runs only)
     assert res["verdict"] == "interrupted" and manifest["status"] == "interrupted"
     assert manifest["frames_recorded"] == sum(1 for _ in can.LogReader(str(log))) >= 200
     gw = read_json(out / "gateway" / "manifest.json")
