@@ -90,10 +90,14 @@ def _side_namespace(args, prefix: str) -> argparse.Namespace:
 def run(args) -> int:
     from bench.gateway.session import GatewayOptions, run_gateway
 
-    if args.duration is not None and not (args.duration > 0 and args.duration != float("inf")):
-        from bench.errors import InputError
+    import math
 
+    from bench.errors import InputError
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+    if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= 100000):
+        raise InputError(f"--rate must be a sample rate in (0, 100000] Hz, got {args.rate}")
     opts = GatewayOptions(imu_side=_side_namespace(args, "from"), ins_side=_side_namespace(args, "to"),
                           layout=args.layout, dbc=args.dbc, faults=args.faults, scenario=args.scenario,
                           rate_hz=args.rate, record=args.record, duration_s=args.duration,

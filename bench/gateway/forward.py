@@ -15,8 +15,8 @@ only when a fault asks for it. IMU -> INS frames go through :class:`bench.gatewa
 - The frame's ``channel`` is cleared before it is sent (python-can's socketcan sends a frame to
   its ``channel`` when one is set: the frame would go back where it came from).
 
-The time a frame spends inside the gateway (``recv`` returned -> ``send`` done) is kept in a
-histogram per direction (:class:`LatencyHistogram`).
+The time a frame spends inside the gateway (``recv`` returned -> ``send`` done) is kept for
+every 8th frame in a histogram per direction (:class:`LatencyHistogram`).
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ __all__ = ["Direction", "Gateway", "LatencyHistogram"]
 
 RECV_TIMEOUT_S = 0.05  # how often a blocked thread looks at the stop flag
 RECV_ERROR_PAUSE_S = 0.01  # after a receive error: no busy loop on a bus that is gone
+TIMED_MASK = 7  # the time inside the gateway is taken for every 8th frame: two clock reads a frame cost
+# a syscall each where the clock has no vDSO (user-mode Linux), and 1 in 8 gives the same percentiles
 
 
 class LatencyHistogram:
@@ -67,7 +69,7 @@ class LatencyHistogram:
         return self.max_ns / 1000.0
 
     def summary(self) -> dict:
-        return {"frames": self.n, "p50_us": self.percentile_us(0.5), "p99_us": self.percentile_us(0.99),
+        return {"frames_timed": self.n, "p50_us": self.percentile_us(0.5), "p99_us": self.percentile_us(0.99),
                 "max_us": self.max_ns / 1000.0 if self.n else None}
 
 
@@ -176,8 +178,8 @@ class Gateway:
             m = self._recv(src, d)
             if m is None:
                 continue
-            t0 = clock()
             d.received += 1
+            t0 = clock() if not d.received & TIMED_MASK else 0
             if rec is not None:
                 rec("imu", m, m.timestamp, True)
             if m.is_error_frame:
@@ -196,7 +198,8 @@ class Gateway:
                     d.sent += 1
                     if rec is not None:
                         rec("ins", f, wall(), False)
-            d.latency.add(clock() - t0)
+            if t0:
+                d.latency.add(clock() - t0)
 
     def _ins_to_imu(self) -> None:
         src, dst, d, live, rec = self.ins_bus, self.imu_bus, self.to_imu, self.live, self.recorder
@@ -208,8 +211,8 @@ class Gateway:
             m = self._recv(src, d)
             if m is None:
                 continue
-            t0 = clock()
             d.received += 1
+            t0 = clock() if not d.received & TIMED_MASK else 0
             if rec is not None:
                 rec("ins", m, m.timestamp, True)
             if m.is_error_frame:
@@ -221,7 +224,8 @@ class Gateway:
                 d.sent += 1
                 if rec is not None:
                     rec("imu", m, wall(), False)
-            d.latency.add(clock() - t0)
+            if t0:
+                d.latency.add(clock() - t0)
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict:

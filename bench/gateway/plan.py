@@ -143,10 +143,7 @@ def _split(index: int, table: Any, default: Trigger | None, contract: dbc.Contra
     raw = table["trigger"]
     if raw is False:
         return rest, None
-    trig = parse_trigger(f"faults[{index}].trigger", raw, contract)
-    if "start_s" not in rest:
-        rest["start_s"] = 0.0
-    return rest, trig
+    return rest, parse_trigger(f"faults[{index}].trigger", raw, contract)
 
 
 def parse_plan(data: Mapping[str, Any], contract: dbc.Contract, *, rate_hz: float | None = None,

@@ -89,8 +89,8 @@ def summary_lines(summary: dict) -> list[str]:
     lines = [f"gateway: IMU -> INS received {a['received']}, sent {a['sent']}; INS -> IMU received {b['received']}, "
              f"sent {b['sent']}; bus errors {summary['bus_errors']}"
              + (f" (last: {a['last_error'] or b['last_error']})" if summary["bus_errors"] else "")]
-    if lat["frames"]:
-        lines.append(f"gateway: time inside the gateway, IMU -> INS: p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, "
+    if lat["frames_timed"]:
+        lines.append(f"gateway: time inside the gateway, IMU -> INS (every 8th frame): p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, "
                      f"max {lat['max_us']:.0f} us")
     for f in summary.get("faults", []):
         trig = f.get("trigger")
@@ -157,6 +157,7 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
             raise
         gw = Gateway(buses[0], buses[1], live=live, recorder=record)
         status = "complete"
+        failed: BaseException | None = None
         try:
             gw.start()
             if opts.ready_file is not None:
@@ -172,6 +173,9 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
                 if left is not None and left <= 0:
                     break
                 gw.stop_event.wait(0.05 if left is None else min(0.05, left))
+        except Exception as err:  # the ready file could not be written, ...: the record says so
+            failed = err
+            raise
         finally:
             gw.stop()
             for b in buses:
@@ -181,6 +185,8 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
                     pass
             if stop.stopped:
                 status = "interrupted"
+            if failed is not None or gw.crashed:
+                status = "failed"
             summary = gw.summary()
             summary["faults"] = [] if live is None else live.records()
             summary["status"] = status

@@ -39,15 +39,16 @@ def _stats(lat_ms: list[float], sent: int) -> dict:
     return {"frames_sent": sent, "frames_received": len(lat_ms), "p50_ms": q[49], "p99_ms": q[98], "max_ms": lat_ms[-1]}
 
 
-def probe(send_ch: str, duration_s: float, rate_hz: float = 100.0) -> dict:
-    """Send the classic imu_sample stream at ``rate_hz`` (6 frames back to back a sample), each frame's
-    data unique (a sequence number in bytes 4..7); returns how many were sent and how late the pacing ran."""
+def probe(send_ch: str, duration_s: float, layout: str = "classic", rate_hz: float = 100.0) -> dict:
+    """Send the imu_sample stream of ``layout`` at ``rate_hz`` (classic: 6 frames back to back a sample),
+    each frame's data unique (a sequence number in every count); returns how many were sent and how
+    late the pacing ran."""
     import can
 
     import dbc
 
-    tx = can.Bus(interface="socketcan", channel=send_ch)
-    c = dbc.load("classic")
+    c = dbc.load(layout)
+    tx = can.Bus(interface="socketcan", channel=send_ch, fd=c.is_fd)
     enc = c.encoder()
     names = c.streams["imu_sample"]
     period, seq, late = 1.0 / rate_hz, 0, []
@@ -81,7 +82,7 @@ def latencies(candump_text: str, a: str, b: str, sent: int) -> dict:
     return _stats(lat_ms, sent)
 
 
-def loop(from_ch: str, to_ch: str, ready: Path) -> None:
+def loop(from_ch: str, to_ch: str, ready: Path, fd: bool = False) -> None:
     """The baseline forwarder: recv on one channel, send on the other, until SIGINT / SIGTERM."""
     import signal
 
@@ -90,8 +91,8 @@ def loop(from_ch: str, to_ch: str, ready: Path) -> None:
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    a = can.Bus(interface="socketcan", channel=from_ch)
-    b = can.Bus(interface="socketcan", channel=to_ch)
+    a = can.Bus(interface="socketcan", channel=from_ch, fd=fd)
+    b = can.Bus(interface="socketcan", channel=to_ch, fd=fd)
     ready.write_text("ready\n")
     while not stop.is_set():
         m = a.recv(0.05)
@@ -114,21 +115,23 @@ def _wait(path: Path, h, what: str, timeout_s: float = 120.0) -> None:
         time.sleep(0.01)
 
 
-def _one(session, name: str, a: str, b: str, duration_s: float, work: Path) -> dict | str:
+def _one(session, name: str, a: str, b: str, duration_s: float, work: Path, layout: str) -> dict | str:
     """One forwarder between ``a`` and ``b``: started, the probe's frames timed by candump, stopped."""
     from bench.socketcan.session import SocketCANSession
 
     me = [session.python, "-m", "bench.perf.gateway_socketcan"]
+    fd = layout == "fd"
+    kfd = ["-X"] if fd else []
     ready = work / f"{name}.ready"
     ready.unlink(missing_ok=True)
     h = None
     if name == "gateway":
         h = session.spawn([session.python, "-m", "bench.cli.main", "gateway", "--from-interface", "socketcan", "--from",
-                           a, "--to-interface", "socketcan", "--to", b, "--ready-file", str(ready)])
+                           a, "--to-interface", "socketcan", "--to", b, "--layout", layout, "--ready-file", str(ready)])
     elif name == "baseline":
-        h = session.spawn(me + ["loop", "--from", a, "--to", b, "--ready", str(ready)])
+        h = session.spawn(me + ["loop", "--from", a, "--to", b, "--ready", str(ready)] + (["--fd"] if fd else []))
     else:
-        r = session.run(["cangw", "-A", "-s", a, "-d", b, "-e"], timeout_s=30)
+        r = session.run(["cangw", "-A", "-s", a, "-d", b, "-e", *kfd], timeout_s=30)
         if r.returncode != 0:
             return f"cangw -A failed: {(r.stderr or r.stdout).strip()[-200:]}"
     try:
@@ -137,7 +140,8 @@ def _one(session, name: str, a: str, b: str, duration_s: float, work: Path) -> d
         dump = session.spawn(["candump", "-L", a, b])
         time.sleep(0.5 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.1)  # candump has no ready signal
         try:
-            r = session.run(me + ["probe", "--send", a, "--duration", repr(duration_s), "--out", str(work / f"{name}.json")],
+            r = session.run(me + ["probe", "--send", a, "--duration", repr(duration_s), "--layout", layout,
+                                  "--out", str(work / f"{name}.json")],
                             timeout_s=duration_s + 180)
             time.sleep(0.5)  # the last frames through the forwarder
         finally:
@@ -150,10 +154,10 @@ def _one(session, name: str, a: str, b: str, duration_s: float, work: Path) -> d
         if h is not None:
             h.stop(20.0)
         elif name == "kernel":
-            session.run(["cangw", "-D", "-s", a, "-d", b, "-e"], timeout_s=30)
+            session.run(["cangw", "-D", "-s", a, "-d", b, "-e", *kfd], timeout_s=30)
 
 
-def measure(session, duration_s: float, repeats: int = 2) -> dict[str, dict | str]:
+def measure(session, duration_s: float, layout: str = "classic", repeats: int = 2) -> dict[str, dict | str]:
     """{forwarder: its best run (lowest p99), or why it could not be measured}, the forwarders alternating."""
     a, b = session.channels[0], session.channels[1]
     work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-gw-"))
@@ -161,7 +165,7 @@ def measure(session, duration_s: float, repeats: int = 2) -> dict[str, dict | st
     try:
         for _ in range(repeats):
             for name in ("baseline", "gateway", "kernel"):
-                got = _one(session, name, a, b, duration_s, work)
+                got = _one(session, name, a, b, duration_s, work, layout)
                 old = out.get(name)
                 if not isinstance(old, dict) or (isinstance(got, dict) and got["p99_ms"] is not None
                                                  and (old["p99_ms"] is None or got["p99_ms"] < old["p99_ms"])):
@@ -172,7 +176,7 @@ def measure(session, duration_s: float, repeats: int = 2) -> dict[str, dict | st
 
 
 def gateway_socketcan_rows(quick: bool) -> list[dict]:
-    from bench.perf.rows import LOWER, row
+    from bench.perf.rows import row
     from bench.socketcan.host import DEFAULT_CHANNELS
     from bench.socketcan.session import SocketCANSession
     from bench.socketcan.status import detect
@@ -182,9 +186,18 @@ def gateway_socketcan_rows(quick: bool) -> list[dict]:
     if st.kind == "none":
         return [row(CASE, name, None, "ms", "", None, note=f"no SocketCAN provider here: {st.reason}")]
     duration_s = 2.0 if quick else 10.0
+    rows = []
     with SocketCANSession(DEFAULT_CHANNELS) as s:
         where = s.kind + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
-        got = measure(s, duration_s)
+        for layout in ("classic",) if quick else ("classic", "fd"):
+            rows += _rows(measure(s, duration_s, layout), layout, where, duration_s)
+    return rows
+
+
+def _rows(got: dict, layout: str, where: str, duration_s: float) -> list[dict]:
+    from bench.perf.rows import LOWER, row
+
+    name = f"forwarding latency over SocketCAN ({layout}, 100 Hz)"
     base = got.get("baseline")
     rows = []
     for fwd, what in (("gateway", "imu-bench gateway (no faults)"), ("kernel", "kernel can-gw (cangw)")):
@@ -197,10 +210,12 @@ def gateway_socketcan_rows(quick: bool) -> list[dict]:
         for stat in ("p50_ms", "p99_ms", "max_ms"):
             rows.append(row(CASE, f"{name} {stat[:-3]}, {what}, {where}", g[stat], "ms",
                             f"plain python-can recv/send loop process, {stat[:-3]}", base[stat], better=LOWER,
-                            target="p99 < 1 ms at 100 Hz classic" if stat == "p99_ms" else "",
-                            met=(g[stat] is not None and g[stat] < 1.0 and lost == 0) if stat == "p99_ms" else None,
-                            note=f"100 Hz x 6 frames for {duration_s:g} s; {lost} of {g['frames_sent']} lost "
-                                 f"(baseline {base['frames_sent'] - base['frames_received']}); lower is better"))
+                            target="p99 < 1 ms at 100 Hz classic" if stat == "p99_ms" and layout == "classic" else "",
+                            met=(g[stat] is not None and g[stat] < 1.0 and lost == 0)
+                            if stat == "p99_ms" and layout == "classic" else None,
+                            note=f"{g['frames_sent'] // int(100 * duration_s)} frame(s) a sample for {duration_s:g} s; "
+                                 f"{lost} of {g['frames_sent']} lost (baseline {base['frames_sent'] - base['frames_received']}); "
+                                 f"candump kernel timestamps; lower is better"))
     return rows
 
 
@@ -210,16 +225,18 @@ def main(argv: list[str] | None = None) -> int:
     pr = sub.add_parser("probe")
     pr.add_argument("--send", required=True)
     pr.add_argument("--duration", type=float, default=5.0)
+    pr.add_argument("--layout", choices=("classic", "fd"), default="classic")
     pr.add_argument("--out", type=Path, required=True)
     lp = sub.add_parser("loop")
     lp.add_argument("--from", dest="from_ch", required=True)
     lp.add_argument("--to", dest="to_ch", required=True)
     lp.add_argument("--ready", type=Path, required=True)
+    lp.add_argument("--fd", action="store_true")
     a = p.parse_args(argv)
     if a.cmd == "probe":
-        a.out.write_text(json.dumps(probe(a.send, a.duration)) + "\n")
+        a.out.write_text(json.dumps(probe(a.send, a.duration, a.layout)) + "\n")
     else:
-        loop(a.from_ch, a.to_ch, a.ready)
+        loop(a.from_ch, a.to_ch, a.ready, a.fd)
     return 0
 
 

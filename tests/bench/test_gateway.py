@@ -114,6 +114,9 @@ BAD = [
     ("trigger: negative delay", [], '[trigger]\nmessage = "INS_STATE"\nsignal = "AlignState"\nequals = 2\n'
      'after_s = -1\n', "after_s"),
     ("not TOML", [], "[[faults]\n", "not TOML"),
+    ("bad rate", ["--rate", "0"], None, "--rate"),
+    ("bad duration", ["--duration", "-1"], None, "--duration"),
+    ("no such fault file", ["--faults", "/nonexistent/faults.toml"], None, "no such file"),
     ("unknown file key", [], "seeds = 3\n", "seeds"),
 ]
 
@@ -150,3 +153,16 @@ def test_the_log_lines_are_python_cans_candump_format(tmp_path):
         w.on_message_received(f)
     w.stop()
     assert "".join(candump_line(f, f.timestamp, "can7", f.is_rx) for f in frames) == ref.read_text()
+
+
+def test_the_latency_histogram_gives_the_percentiles_of_known_times():
+    from bench.gateway import LatencyHistogram
+
+    h = LatencyHistogram()
+    for us in range(1, 101):  # 1 .. 100 us, one each
+        h.add(us * 1000 - 500)  # the middle of each 1 us bin
+    s = h.summary()
+    # the q-quantile of 100 values is the ceil(100 q)-th; reported as its bin's upper edge (1 us bins)
+    assert (s["frames_timed"], s["p50_us"], s["p99_us"], s["max_us"]) == (100, 50.0, 99.0, 99.5)
+    h.add(10 ** 9)  # 1 s: beyond the last bin, still the max
+    assert h.summary()["max_us"] == 10 ** 6
