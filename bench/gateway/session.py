@@ -107,6 +107,25 @@ def _kernel(opts: GatewayOptions, plan, contract, imu, ins) -> int:
     return 0
 
 
+def _open(spec):
+    """The gateway's own raw socket for a plain SocketCAN channel (bench.gateway.rawcan: one syscall a
+    frame each way, the kernel's drop count); python-can's bus for anything else."""
+    from bench.errors import BusError
+    from bench.run.buses import open_bus
+
+    if spec.interface != "socketcan" or spec.channel is None or spec.extra or spec.timing is not None \
+            or spec.bitrate or spec.data_bitrate:
+        return open_bus(spec)
+    from bench.gateway.rawcan import GatewaySocket
+    from dbc import program
+
+    try:
+        return GatewaySocket(str(spec.channel), fd=spec.fd)
+    except OSError as err:
+        raise BusError(f"cannot open CAN bus, interface 'socketcan' channel {spec.channel!r}: "
+                       f"{program.reason(err)}") from err
+
+
 def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
     """The whole session; returns the exit status (0, or 130 / 143 when a signal ended it).
 
@@ -117,7 +136,7 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
     from bench.gateway.forward import Gateway
     from bench.gateway.live import LiveFaults
     from bench.gateway.record import GatewayRecord
-    from bench.run.buses import open_bus
+    from bench.run.buses import rx_dropped_frames
     from bench.run.recorder import StopSignals
     from bench.sigguard import EXIT_STATUS
     from bench.store.rundir import atomic_write_text, check_output_file
@@ -146,8 +165,8 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
             if opts.record is not None:
                 record = GatewayRecord(opts.record, imu_channel=str(imu_spec.channel), ins_channel=str(ins_spec.channel),
                                        content=content)
-            buses.append(open_bus(imu_spec))
-            buses.append(open_bus(ins_spec))
+            buses.append(_open(imu_spec))
+            buses.append(_open(ins_spec))
             live = LiveFaults(plan.faults, contract, plan.rate_hz, plan.triggers) if plan.faults else None
         except BaseException as err:
             for b in buses:
@@ -178,6 +197,7 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
             raise
         finally:
             gw.stop()
+            drops = {side: rx_dropped_frames(b) for side, b in zip(("imu_side", "ins_side"), buses)}
             for b in buses:
                 try:
                     b.shutdown()
@@ -188,6 +208,7 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
             if failed is not None or gw.crashed:
                 status = "failed"
             summary = gw.summary()
+            summary["kernel_rx_drops"] = drops  # frames the kernel dropped before the gateway read them (None: cannot tell)
             summary["faults"] = [] if live is None else live.records()
             summary["status"] = status
             if record is not None:

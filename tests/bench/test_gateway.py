@@ -166,3 +166,19 @@ def test_the_latency_histogram_gives_the_percentiles_of_known_times():
     assert (s["frames_timed"], s["p50_us"], s["p99_us"], s["max_us"]) == (100, 50.0, 99.0, 99.5)
     h.add(10 ** 9)  # 1 s: beyond the last bin, still the max
     assert h.summary()["max_us"] == 10 ** 6
+
+
+def test_the_raw_socket_packs_frames_as_python_can_does():
+    """bench.gateway.rawcan writes the kernel's can_frame / canfd_frame; python-can's own builder is the reference."""
+    from can.interfaces.socketcan.socketcan import build_can_frame
+
+    from bench.gateway.rawcan import pack_frame
+
+    frames = imu_frames("classic", range(1, 3)) + imu_frames("fd", range(1, 3)) + [
+        can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\x01\x02"),
+        can.Message(arbitration_id=0x123, is_extended_id=False, is_remote_frame=True, dlc=3),
+        can.Message(arbitration_id=0x100, is_extended_id=False, data=b"\x01\x02\x03"),  # a wrong DLC
+        can.Message(arbitration_id=0x7FF, is_extended_id=False, is_fd=True, bitrate_switch=False,
+                    error_state_indicator=True, data=bytes(range(12)))]
+    for f in frames:
+        assert pack_frame(f) == build_can_frame(f), f
