@@ -114,6 +114,9 @@ BAD = [
     ("trigger: negative delay", [], '[trigger]\nmessage = "INS_STATE"\nsignal = "AlignState"\nequals = 2\n'
      'after_s = -1\n', "after_s"),
     ("not TOML", [], "[[faults]\n", "not TOML"),
+    ("bad rate", ["--rate", "0"], None, "--rate"),
+    ("bad duration", ["--duration", "-1"], None, "--duration"),
+    ("no such fault file", ["--faults", "/nonexistent/faults.toml"], None, "no such file"),
     ("unknown file key", [], "seeds = 3\n", "seeds"),
 ]
 
@@ -150,3 +153,32 @@ def test_the_log_lines_are_python_cans_candump_format(tmp_path):
         w.on_message_received(f)
     w.stop()
     assert "".join(candump_line(f, f.timestamp, "can7", f.is_rx) for f in frames) == ref.read_text()
+
+
+def test_the_latency_histogram_gives_the_percentiles_of_known_times():
+    from bench.gateway import LatencyHistogram
+
+    h = LatencyHistogram()
+    for us in range(1, 101):  # 1 .. 100 us, one each
+        h.add(us * 1000 - 500)  # the middle of each 1 us bin
+    s = h.summary()
+    # the q-quantile of 100 values is the ceil(100 q)-th; reported as its bin's upper edge (1 us bins)
+    assert (s["frames_timed"], s["p50_us"], s["p99_us"], s["max_us"]) == (100, 50.0, 99.0, 99.5)
+    h.add(10 ** 9)  # 1 s: beyond the last bin, still the max
+    assert h.summary()["max_us"] == 10 ** 6
+
+
+def test_the_raw_socket_packs_frames_as_python_can_does():
+    """bench.gateway.rawcan writes the kernel's can_frame / canfd_frame; python-can's own builder is the reference."""
+    from can.interfaces.socketcan.socketcan import build_can_frame
+
+    from bench.gateway.rawcan import pack_frame
+
+    frames = imu_frames("classic", range(1, 3)) + imu_frames("fd", range(1, 3)) + [
+        can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\x01\x02"),
+        can.Message(arbitration_id=0x123, is_extended_id=False, is_remote_frame=True, dlc=3),
+        can.Message(arbitration_id=0x100, is_extended_id=False, data=b"\x01\x02\x03"),  # a wrong DLC
+        can.Message(arbitration_id=0x7FF, is_extended_id=False, is_fd=True, bitrate_switch=False,
+                    error_state_indicator=True, data=bytes(range(12)))]
+    for f in frames:
+        assert pack_frame(f) == build_can_frame(f), f
