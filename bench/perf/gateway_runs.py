@@ -57,6 +57,9 @@ def gateway_sustained(result: Mapping | None, tx: Mapping | None = None) -> tupl
         bad.append(f"gateway received {a.get('received')} and sent {a.get('sent')} of {sent}")
     if gw.get("bus_errors"):
         bad.append(f"gateway bus errors {gw['bus_errors']}")
+    drops = (gw.get("kernel_rx_drops") or {}).get("imu_side")
+    if drops:
+        bad.append(f"the kernel dropped {drops} frames before the gateway read them")
     if not bad:
         return ok, why
     return False, ", ".join(bad) + ("" if ok else f", {why}")

@@ -119,6 +119,8 @@ def gateway_kept_up(res: dict | None, speed: float) -> tuple[bool, str]:
                    f"gateway received {a.get('received')}")
     if gw.get("bus_errors") != 0:
         bad.append(f"gateway bus_errors {gw.get('bus_errors')}")
+    if (gw.get("kernel_rx_drops") or {}).get("imu_side"):
+        bad.append(f"gateway kernel drops {gw['kernel_rx_drops']}")
     period_s = 1.0 / (RATE * speed)
     if r.get("tx_late_p99_s") is None or r["tx_late_p99_s"] > period_s:
         bad.append(f"tx_late_p99_s {r.get('tx_late_p99_s')} > period {period_s:.4f} s")
