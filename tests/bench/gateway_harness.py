@@ -106,5 +106,7 @@ def imu_frames(layout: str, samples: range, *, status_every: int = 10) -> list[c
 
 
 def key(m: can.Message) -> tuple:
-    """What a frame is on the wire (not when it was seen)."""
-    return (m.arbitration_id, bool(m.is_extended_id), bool(m.is_error_frame), bool(m.is_fd), bytes(m.data))
+    """What a frame is on the wire (not when it was seen). An error frame's ID is its error class,
+    which a candump log does not carry back (python-can writes one class for all): left out."""
+    return (None if m.is_error_frame else m.arbitration_id, bool(m.is_extended_id), bool(m.is_error_frame),
+            bool(m.is_fd), bytes(m.data))
