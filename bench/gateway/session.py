@@ -92,6 +92,10 @@ def summary_lines(summary: dict) -> list[str]:
     if lat["frames_timed"]:
         lines.append(f"gateway: time inside the gateway, IMU -> INS (every 8th frame): p50 {lat['p50_us']:.0f} us, p99 {lat['p99_us']:.0f} us, "
                      f"max {lat['max_us']:.0f} us")
+    drops = summary.get("kernel_rx_drops") or {}
+    if any(v for v in drops.values()):
+        lines.append("gateway: frames the kernel dropped before the gateway read them: "
+                     + ", ".join(f"{side} {n}" for side, n in drops.items() if n is not None))
     for f in summary.get("faults", []):
         trig = f.get("trigger")
         when = "" if trig is None else (f", trigger {'fired at ' + format(trig['fired_t_s'], 'g') + ' s' if trig['fired'] else 'never fired'}")
