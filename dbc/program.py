@@ -18,6 +18,8 @@ before python-can, cantools and numpy are loaded (python-can comes with the bus 
 - :class:`Signals`: SIGINT / SIGTERM from ``main()``'s first line raise :class:`Interrupted`
   (one line, 130 / 143), or inside :meth:`Signals.deferred` only set ``caught`` and ``stop``.
 - :func:`silence_can_logger`: python-can's warning before a bus error; the error is our line.
+- :func:`add_realtime_arguments` (``--realtime [--cpu N]``) and :func:`enter_realtime`: SCHED_FIFO and
+  CPU affinity where permitted, else one line saying what was refused and why, and on without it.
 - :func:`add_version_argument`: ``--version``, the version read (:mod:`dbc.version`) only when asked for.
 - :func:`run_program` (with :class:`Signals`, in :mod:`dbc.lifecycle`, re-exported here), ``main()``'s frame: a known error (:class:`UsageError`, ``dbc.DbcError``)
   or an unforeseen OSError is one line and exit status 2, an interrupt one line and 130 / 143.
@@ -30,6 +32,7 @@ import contextlib
 import logging
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -250,3 +253,94 @@ def finite_number(flag: str, *, minimum: float, inclusive: bool) -> Callable[[st
         return v
 
     return parse
+
+
+# -- real-time mode (``--realtime [--cpu N]``) ---------------------------------------------------
+
+RT_PRIORITY = 10
+"""SCHED_FIFO priority of ``--realtime``: above every normal (SCHED_OTHER) task, below the kernel's
+own real-time threads (interrupt threads at 50, the watchdog at 99), so a spinning sender cannot
+starve them."""
+
+
+@dataclass(frozen=True)
+class Realtime:
+    """What :func:`enter_realtime` did: ``fifo`` (SCHED_FIFO granted), ``cpu`` (pinned to it, or None),
+    ``message`` (one line for stderr), and what to put back (:meth:`restore`)."""
+
+    fifo: bool
+    cpu: int | None
+    message: str
+    previous: tuple = ()
+
+    def restore(self) -> None:
+        """Back to the scheduling policy and CPUs before :func:`enter_realtime` (the calling thread)."""
+        if not self.previous:
+            return
+        policy, priority, cpus = self.previous
+        with contextlib.suppress(OSError):
+            if self.fifo:
+                os.sched_setscheduler(0, policy, os.sched_param(priority))
+            if self.cpu is not None:
+                os.sched_setaffinity(0, cpus)
+
+
+def add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--realtime`` (SCHED_FIFO where permitted) and ``--cpu N`` (pin to CPU N, with --realtime)."""
+    parser.add_argument("--realtime", action="store_true",
+                        help=f"real-time mode: SCHED_FIFO priority {RT_PRIORITY} where permitted (root or "
+                             "CAP_SYS_NICE), else a one-line message and on without it")
+    parser.add_argument("--cpu", type=_cpu_number, default=None, metavar="N",
+                        help="with --realtime: pin to CPU N (one of this process's CPUs)")
+
+
+def _cpu_number(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cpu must be a CPU number (an integer >= 0), got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"--cpu must be a CPU number (an integer >= 0), got {text!r}")
+    return v
+
+
+def _errno_name(err: OSError) -> str:
+    import errno
+
+    return errno.errorcode.get(err.errno or 0, str(err.errno))
+
+
+def enter_realtime(cpu: int | None = None, priority: int = RT_PRIORITY) -> Realtime:
+    """Real-time mode for the calling thread (and the threads it starts later): SCHED_FIFO at
+    ``priority`` and, with ``cpu``, affinity to that CPU, each where permitted. A refusal is not an
+    error: :attr:`Realtime.message` says what was refused and why, in one line, and the program goes
+    on without it. A ``cpu`` this process may not run on is a :class:`UsageError` (a bad value)."""
+    if not (hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO")):
+        return Realtime(False, None, "real-time mode: SCHED_FIFO is not available on this system; continuing without")
+    cpus = os.sched_getaffinity(0)
+    if cpu is not None and cpu not in cpus:
+        raise UsageError(f"--cpu must be one of this process's CPUs ({', '.join(map(str, sorted(cpus)))}), got {cpu}")
+    previous = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, cpus)
+    parts, refused = [], []
+    fifo = False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        fifo = True
+        parts.append(f"SCHED_FIFO priority {priority}")
+    except OSError as err:
+        hint = ": run as root or grant CAP_SYS_NICE" if err.errno == 1 else f": {err.strerror}"
+        refused.append(f"SCHED_FIFO refused ({_errno_name(err)}){hint}")
+    pinned = None
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            pinned = cpu
+            parts.append(f"pinned to CPU {cpu}")
+        except OSError as err:
+            refused.append(f"CPU {cpu} refused ({_errno_name(err)}): {err.strerror}")
+    if refused:
+        message = "real-time mode: " + "; ".join(refused) + "; continuing without" + (
+            f" (granted: {', '.join(parts)})" if parts else "")
+    else:
+        message = "real-time mode: " + ", ".join(parts)
+    return Realtime(fifo, pinned, message, previous)

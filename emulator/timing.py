@@ -3,7 +3,8 @@
 A clock is any object with ``monotonic() -> float`` (seconds) and ``sleep(seconds)``. The
 transmitter schedules on absolute deadlines over it (``due = start + k * period``), so a late
 wake-up never shifts the following deadlines. :class:`RealClock` is the default;
-:class:`SimulatedClock` makes unit tests deterministic and instant.
+:class:`SimulatedClock` makes unit tests deterministic and instant. How a deadline is waited for
+(sleep, then spin on a clock with ``can_spin``) is :mod:`emulator.pacing`.
 """
 
 from __future__ import annotations
@@ -20,7 +21,12 @@ class Clock(Protocol):
 
 
 class RealClock:
-    """``time.monotonic`` and ``time.sleep`` (which resumes after signal handlers, PEP 475)."""
+    """``time.monotonic`` and ``time.sleep`` (which resumes after signal handlers, PEP 475).
+
+    ``can_spin``: reading it in a loop makes progress, so the paced transmitter may spin the last
+    few hundred microseconds before a deadline (:mod:`emulator.pacing`)."""
+
+    can_spin = True
 
     def monotonic(self) -> float:
         return time.monotonic()

@@ -10,7 +10,8 @@ layout. Two ways to drive it:
 - paced: ``run_paced(generator, duration_s, speed)`` on absolute deadlines of a monotonic
   clock (``due = start + n * period``: a late sample never delays the next deadline, so the
   rate never drifts); it measures lateness (p50/p99/max). A late sample is sent late, never
-  skipped.
+  skipped. A sample's frames are built before its deadline; the deadline is waited for by a
+  sleep and then a short spin (:mod:`emulator.pacing`).
 
 A full transmit queue (ENOBUFS on SocketCAN, a full queue on the virtual bus) shows up as
 ``can.CanOperationError``; the frame is retried until its deadline (the next sample's due
@@ -36,6 +37,7 @@ import can
 import dbc
 from emulator.config import ConfigError, ImuConfig
 from emulator.generator import ImuChunk, ImuGenerator
+from emulator import pacing
 from emulator.timing import Clock, LatenessHistogram, RealClock
 
 SAMPLE_STREAM = "imu_sample"
@@ -221,12 +223,15 @@ class Transmitter:
     # -- paced --------------------------------------------------------------------------------
 
     def run_paced(self, generator: ImuGenerator, duration_s: float | None, speed: float = 1.0,
-                  stop_event: Any = None) -> TxStats:
+                  stop_event: Any = None, spin_margin_s: float | None = None) -> TxStats:
         """Send the generator's next samples on absolute deadlines at ``speed`` x real time.
 
         ``duration_s`` of IMU time (``round(duration_s * rate_hz)`` samples; ``None``: until
         ``stop_event.is_set()``). The first sample is due one period after the call (sample k is
-        complete at ``k dt``). Returns the :class:`TxStats` of this run.
+        complete at ``k dt``). Each sample's frames are built before its deadline, which is waited
+        for by :func:`emulator.pacing.wait_until`: a sleep, then a spin of ``spin_margin_s``
+        (default :data:`emulator.pacing.SPIN_MARGIN_S`; 0: no spin) on a clock that can spin.
+        Returns the :class:`TxStats` of this run.
         """
         if not (isinstance(speed, (int, float)) and speed > 0.0 and speed == speed and speed != float("inf")):
             raise ConfigError(f"speed must be > 0 and finite, got {speed!r}")
@@ -234,9 +239,13 @@ class Transmitter:
             raise ConfigError(f"duration_s must be >= 0, got {duration_s!r}")
         if duration_s is None and stop_event is None:
             raise ConfigError("run_paced needs duration_s or a stop_event, got neither")
+        if spin_margin_s is not None and not (isinstance(spin_margin_s, (int, float)) and 0.0 <= spin_margin_s < 1.0):
+            raise ConfigError(f"spin_margin_s must be in [0, 1) s, got {spin_margin_s!r}")
         n_total = None if duration_s is None else int(round(duration_s * self.config.rate_hz))
         period = self.config.dt_s / float(speed)
         clock = self.clock
+        spin_s = pacing.spin_budget_s(clock, period, spin_margin_s)
+        wait_until = pacing.wait_until
         hist = LatenessHistogram()
         base = (self.samples, self.frames_sent, self.tx_drops, self.tx_retries)
         wall0 = time.perf_counter()
@@ -251,16 +260,14 @@ class Transmitter:
                 if stop_event is not None and stop_event.is_set():
                     stopped = True
                     break
+                frames = self.frames_for_sample(chunk, i)  # before the deadline: after it, only the sends
                 due = t0 + (done + 1) * period
-                now = clock.monotonic()
-                if due > now:
-                    clock.sleep(due - now)
-                    now = clock.monotonic()
+                now = wait_until(clock, due, spin_s)
                 hist.add(now - due)
                 if t_first is None:
                     t_first = now
                 t_last = now
-                self.send(self.frames_for_sample(chunk, i), deadline=due + period)
+                self.send(frames, deadline=due + period)
                 done += 1
         self._last_hist = hist
         self._last_mean_period = (t_last - t_first) / (done - 1) if done > 1 else 0.0
