@@ -181,6 +181,23 @@ def open_bus(kwargs: dict[str, Any], **overrides):
         raise BusOpenError(f"cannot open CAN bus, {describe_bus(kwargs)}: {reason(cause)}") from cause
 
 
+def configured_bitrates(kwargs: dict[str, Any]) -> tuple[int | None, int | None]:
+    """(nominal, data) bit rate the bus will be opened with: the flags' own, else python-can's
+    configuration (``CAN_BITRATE``, ``~/.canrc``...); None where neither gives one. The data bit rate
+    only in CAN FD mode."""
+    cfg = dict(kwargs)
+    if "bitrate" not in cfg or (cfg.get("fd") and "data_bitrate" not in cfg):
+        try:
+            import can.util
+
+            cfg = {**can.util.load_config(config=dict(kwargs)), **kwargs}
+        except Exception:  # noqa: BLE001 - an unreadable configuration is the bus opening's error, not this one's
+            pass
+    bitrate = cfg.get("bitrate")
+    data = cfg.get("data_bitrate") if cfg.get("fd") else None
+    return (int(bitrate) if bitrate else None), (int(data) if data else None)
+
+
 def silence_can_logger() -> None:
     """python-can logs a warning before raising on a bus it cannot open: the raised error is our one line."""
     log = logging.getLogger("can")

@@ -3,6 +3,7 @@
     imu-emulator --config imu.json -i socketcan -c vcan0 [-b BITRATE] [--fd] [--data-bitrate BITRATE]
                  [--timing K=V ...] [--bus-kwargs K=V ...] [--bus-arg K=V]... [--layout classic|fd | --dbc FILE]
                  [--speed 1.0] [--duration S] [--seed N] [--start-delay S] [--summary FILE] [--ready-file FILE]
+                 [--realtime [--cpu N]] [--spin-margin-us US]
 
 ``--config`` is the JSON of :meth:`emulator.ImuConfig.to_dict` (the bench writes it from a
 scenario; the emulator cannot read scenarios, which belong to the bench). The bus flags are
@@ -14,6 +15,16 @@ status 130 (SIGINT) or 143 (SIGTERM); the handlers are in place from the first l
 ``main()``, so a signal during start-up is the same one line (``imu-emulator: interrupted by
 SIGINT``) and status. A bad config, a contract mismatch or a bus that cannot be opened: one line
 on stderr and exit status 2.
+
+Before any frame is sent, the bus load of the paced run is checked against the bit rate
+(``-b`` / ``--data-bitrate``, or python-can's configuration; no check without a bit rate, as on the
+virtual bus): above 80 % of the wire's capacity with worst-case bit stuffing a one-line warning,
+above 100 % the one-line error and exit status 2 (:func:`dbc.busload.check_paced`).
+
+``--realtime``: SCHED_FIFO (and with ``--cpu N`` affinity to CPU N) where permitted; where not, one
+line on stderr says what was refused and why, and the run goes on without it
+(:func:`dbc.program.enter_realtime`). ``--spin-margin-us``: the spin before each deadline
+(:data:`emulator.pacing.SPIN_MARGIN_S`; 0: sleep only).
 """
 
 from __future__ import annotations
@@ -60,7 +71,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", default=None, metavar="FILE.json", help="also write the summary as JSON")
     p.add_argument("--ready-file", default=None, metavar="FILE",
                    help="create this file once the bus is open and signals are handled (just before power-on)")
+    program.add_realtime_arguments(p)
+    p.add_argument("--spin-margin-us", type=number("--spin-margin-us", minimum=0.0, inclusive=True), default=None,
+                   metavar="US", help="spin this long before each deadline after the sleep (default 300; 0: no spin)")
     return p
+
+
+def _check_bus_load(args, contract, config, kwargs) -> None:
+    """The paced run's frames against the wire's capacity: a warning above 80 %, refused above 100 %."""
+    from dbc import busload
+
+    bitrate, data_bitrate = program.configured_bitrates(kwargs)
+    if bitrate is None:
+        return  # no bit rate given (the virtual bus, or python-can's configuration holds none): no wire to check
+    load = busload.check_paced(contract, config.rate_hz, args.speed, bitrate, data_bitrate)
+    if load.refuse:
+        raise UsageError(load.message)
+    if load.warn:
+        program.say(f"{PROG}: {load.message}")
 
 
 def _load_config(path: str):
@@ -93,6 +121,9 @@ def _run(args, signals: program.Signals) -> int:
     contract = program.load_contract(args)  # --dbc, else --layout, else fd with --fd, else classic
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % (1 << 63))
     kwargs = program.bus_kwargs(args, fd=program.bus_is_fd(args, contract))
+    if args.cpu is not None and not args.realtime:
+        raise UsageError(f"--cpu {args.cpu} needs --realtime")
+    _check_bus_load(args, contract, config, kwargs)
     # from here a signal only stops the send loop: the summary says how far it got
     with signals.deferred():
         bus = program.open_bus(kwargs)
@@ -104,13 +135,17 @@ def _run(args, signals: program.Signals) -> int:
             gen = ImuGenerator(config, np.random.default_rng(seed))
             if args.ready_file:
                 program.write_ready_file(args.ready_file, f"{seed}")
+            if args.realtime:  # this thread sends: it gets SCHED_FIFO (and the CPU) where permitted
+                program.say(f"{PROG}: {program.enter_realtime(args.cpu).message}")
             if args.start_delay > 0:
                 signals.stop.wait(args.start_delay)
             if signals.stop.is_set():
                 stats = tx.stats
             else:
+                spin = None if args.spin_margin_us is None else args.spin_margin_us * 1e-6
                 try:
-                    stats = tx.run_paced(gen, args.duration, speed=args.speed, stop_event=signals.stop)
+                    stats = tx.run_paced(gen, args.duration, speed=args.speed, stop_event=signals.stop,
+                                         spin_margin_s=spin)
                 except (dbc.DbcError, OverflowError) as err:
                     raise UsageError(f"transmission stopped: {err}") from err
         finally:
