@@ -29,6 +29,9 @@ from emulator.config import ImuConfig
 from emulator.rotation import dcm_from_euler
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
+SWAY_BLOCK = 4096
+"""Samples per block of the sway quadrature: its (block, 4) work arrays stay in the CPU's cache.
+Every operation is elementwise per sample, so the block size changes no result."""
 
 
 class BaseMotion:
@@ -119,6 +122,57 @@ class BaseMotion:
             f = f + self.vib_amp * np.sin(np.multiply.outer(t, self.vib_w))
         return f
 
+    def _sway_increments(self, k: np.ndarray, dtheta: np.ndarray, dv: np.ndarray) -> None:
+        """The quadrature of :meth:`increments` under sway for one block, into ``dtheta``, ``dv`` (n, 3).
+
+        The same floating-point operations, in the same order, as :meth:`_body_vectors` at the
+        4 Gauss-Legendre nodes, laid out axis by axis on contiguous (n, 4) arrays instead of
+        strided (n, 4, 3) ones (faster; every element is computed exactly as before)."""
+        dt = self.dt
+        t_mid = (k - 0.5) * dt
+        w = (0.5 * dt) * _GL_WEIGHTS
+        off = np.multiply.outer((0.5 * dt) * _GL_NODES, self.sway_w)  # (4, 3)
+        s_off, c_off = np.sin(off), np.cos(off)
+        amp, sw = self.sway_amp, self.sway_w
+        amp_w = amp * sw
+        e0 = self.euler0
+        s_e, c_e, rate = [], [], []
+        for j in range(3):  # roll, pitch, heading: angle addition from the interval midpoint
+            a_mid = t_mid * sw[j]
+            s_mid, c_mid = np.sin(a_mid)[:, None], np.cos(a_mid)[:, None]
+            sin_arg = s_mid * c_off[:, j]
+            sin_arg += c_mid * s_off[:, j]
+            cos_arg = c_mid * c_off[:, j]
+            cos_arg -= s_mid * s_off[:, j]
+            e = e0[j] + amp[j] * sin_arg
+            s_e.append(np.sin(e))
+            c_e.append(np.cos(e))
+            cos_arg *= amp_w[j]
+            rate.append(cos_arg)
+        (sr, sp, sh), (cr, cp, ch), (r_dot, p_dot, h_dot) = s_e, c_e, rate
+        w_n, w_u = self.omega_ie_n[1], self.omega_ie_n[2]
+        a0 = -sh * w_n
+        a1 = ch * w_n
+        b1 = cp * a1 + sp * w_u
+        b2 = cp * w_u - sp * a1
+        g = self.g_n[2]
+
+        def node_sum(x: np.ndarray, out: np.ndarray) -> None:  # the weighted sum over the 4 nodes, in order
+            np.multiply(x[:, 0], w[0], out=out)
+            out += x[:, 1] * w[1]
+            out += x[:, 2] * w[2]
+            out += x[:, 3] * w[3]
+
+        x = cr * a0 - sr * b2 + h_dot * sr * cp + p_dot * cr
+        node_sum(x, dtheta[:, 0])
+        x = b1 + r_dot - h_dot * sp
+        node_sum(x, dtheta[:, 1])
+        x = sr * a0 + cr * b2 - h_dot * cr * cp + p_dot * sr
+        node_sum(x, dtheta[:, 2])
+        node_sum(-g * sr * cp, dv[:, 0])
+        node_sum(g * sp, dv[:, 1])
+        node_sum(g * cr * cp, dv[:, 2])
+
     # -- interval integrals ---------------------------------------------------------------------
 
     def increments(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,19 +186,11 @@ class BaseMotion:
             dtheta = np.broadcast_to(self.omega_ib_b_rest * dt, (n, 3))
             dv = np.broadcast_to(self.f_ib_b_rest * dt, (n, 3))
         else:
-            t_mid = (k - 0.5) * dt
-            t_nodes = t_mid[:, None] + (0.5 * dt) * _GL_NODES[None, :]  # (n, 4)
-            w = (0.5 * dt) * _GL_WEIGHTS
-            # sin/cos of w t at the nodes by angle addition from the interval midpoint
-            # (exact to rounding; two transcendental calls per sample instead of eight)
-            a_mid = np.multiply.outer(t_mid, self.sway_w)[:, None, :]  # (n, 1, 3)
-            off = np.multiply.outer((0.5 * dt) * _GL_NODES, self.sway_w)[None, :, :]  # (1, 4, 3)
-            s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
-            s_off, c_off = np.sin(off), np.cos(off)
-            w_b, f_b = self._body_vectors(t_nodes, s_mid * c_off + c_mid * s_off, c_mid * c_off - s_mid * s_off)
-            # weighted node sums written out (a fixed summation order whatever the chunk size)
-            dtheta = w_b[:, 0] * w[0] + w_b[:, 1] * w[1] + w_b[:, 2] * w[2] + w_b[:, 3] * w[3]
-            dv = f_b[:, 0] * w[0] + f_b[:, 1] * w[1] + f_b[:, 2] * w[2] + f_b[:, 3] * w[3]
+            dtheta = np.empty((n, 3))
+            dv = np.empty((n, 3))
+            for lo in range(0, n, SWAY_BLOCK):  # elementwise per sample: blocking changes no result
+                hi = min(n, lo + SWAY_BLOCK)
+                self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi])
         if self.has_vibration:
             t_mid = (k - 0.5) * dt
             arg = np.multiply.outer(t_mid, self.vib_w)
