@@ -173,14 +173,25 @@ class ImuGenerator:
         return self.next_k - 1
 
     def _dither_increments(self, n: int) -> np.ndarray:
-        u = self._dither_rng.random((n, 3))
-        dphase = self._dither_f0 * (1.0 + self._dither_r * (2.0 * u - 1.0)) * self.dt
+        # f0 (1 + r (2u - 1)) dt, accumulated from the carried phase; the same operations as
+        # written, in place (the counts must stay bit-identical for a seed)
         acc = np.empty((n + 1, 3))
         acc[0] = self._dither_phase
-        acc[1:] = dphase
-        phase = np.cumsum(acc, axis=0)
+        u = acc[1:]
+        self._dither_rng.random(out=u)
+        u *= 2.0
+        u -= 1.0
+        u *= self._dither_r
+        u += 1.0
+        u *= self._dither_f0
+        u *= self.dt
+        phase = np.cumsum(acc, axis=0, out=acc)
         self._dither_phase = phase[-1].copy()
-        return self._dither_amp * np.diff(np.sin(2.0 * np.pi * phase), axis=0)
+        phase *= 2.0 * np.pi
+        np.sin(phase, out=phase)
+        out = np.subtract(phase[1:], phase[:-1])
+        out *= self._dither_amp
+        return out
 
     def next_chunk(self, n_samples: int) -> ImuChunk:
         """The next ``n_samples`` samples (0 <= n <= 2**30)."""

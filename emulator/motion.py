@@ -191,8 +191,12 @@ class BaseMotion:
             for lo in range(0, n, SWAY_BLOCK):  # elementwise per sample: blocking changes no result
                 hi = min(n, lo + SWAY_BLOCK)
                 self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi])
-        if self.has_vibration:
+        if self.has_vibration:  # dv + ((2V/w) sin(w t_mid)) sin(w dt/2), in place, operation for operation
             t_mid = (k - 0.5) * dt
-            arg = np.multiply.outer(t_mid, self.vib_w)
-            dv = dv + (2.0 * self.vib_amp / self.vib_w) * np.sin(arg) * np.sin(0.5 * self.vib_w * dt)
+            x = np.multiply.outer(t_mid, self.vib_w)
+            np.sin(x, out=x)
+            x *= 2.0 * self.vib_amp / self.vib_w
+            x *= np.sin(0.5 * self.vib_w * dt)
+            x += dv
+            dv = x
         return dtheta, dv

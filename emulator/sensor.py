@@ -127,15 +127,14 @@ class GaussMarkov:
         nb = (p0 + n + B - 1) // B
         last_pos = (p0 + n - 1) % B
         z = self.rng.standard_normal((n, 2, 3))
-        e1 = self.q1 * z[:, 0]
-        e2 = self.c1 * z[:, 0] + self.c2 * z[:, 1]
+        e2 = self.c1 * z[:, 0]
+        e2 += self.c2 * z[:, 1]
         # the chunk laid out on its absolute blocks, position-major so each step is contiguous
-        Y = np.zeros((B, nb, 3))
         flat = np.zeros((nb * B, 3))
-        flat[p0:p0 + n] = e1
+        np.multiply(self.q1, z[:, 0], out=flat[p0:p0 + n])  # e1
         if p0 > 0:
             flat[p0 - 1] = self.y  # y[p0-1] = a * 0 + y_carried: exactly the carried value
-        Y[:] = flat.reshape(nb, B, 3).transpose(1, 0, 2)
+        Y = np.ascontiguousarray(flat.reshape(nb, B, 3).transpose(1, 0, 2))
         a = self.a
         m_lo = max(p0 - 1, 0) if nb == 1 else 0
         m_hi = last_pos if nb == 1 else B - 1
@@ -155,12 +154,14 @@ class GaussMarkov:
                 prev = [end[0] + aB_l[0] * prev[0], end[1] + aB_l[1] * prev[1], end[2] + aB_l[2] * prev[2]]
                 rows.append(prev)
             S[1:] = rows
-        X_grid = Y + self.a_pow[:, None, :] * S[None, :, :]  # (B, nb, 3)
+        X_grid = self.a_pow[:, None, :] * S[None, :, :]  # (B, nb, 3): y + a^(m+1) s
+        X_grid += Y
         X = X_grid.transpose(1, 0, 2).reshape(nb * B, 3)[p0:p0 + n]
-        x_prev = np.empty((n, 3))
-        x_prev[0] = self.x_last
-        x_prev[1:] = X[:-1]
-        I = x_prev * self.gain_prev + e2
+        I = np.empty((n, 3))  # x[k-1] tau (1 - a) + e2[k]
+        I[0] = self.x_last
+        I[1:] = X[:-1]
+        I *= self.gain_prev
+        I += e2
         if last_pos == B - 1:
             self.s = Y[B - 1, nb - 1] + aB * S[nb - 1]
             self.y = np.zeros(3)
@@ -193,14 +194,16 @@ class RollingQuantiser:
         if n == 0:
             return np.zeros((0, 3), dtype=np.int64)
         x = increments / self.weight
-        peak = float(np.max(np.abs(x)))
-        if not peak < 2.0**31:
+        if not (x.max() < 2.0**31 and -x.min() < 2.0**31):  # NaN fails both
+            peak = float(np.max(np.abs(x)))
             raise OverflowError(
                 f"{what} of {peak:.4g} counts in one sample reaches 2**31: the 32-bit rolling counter "
                 f"would wrap ambiguously (or the value is not finite)")
-        X = np.rint(x * float(_FRACTION_ONE)).astype(np.int64)
+        x *= float(_FRACTION_ONE)
+        X = np.rint(x, out=x).astype(np.int64)
         whole = np.cumsum(X >> FRACTION_BITS, axis=0)
-        frac = np.cumsum(X & _FRACTION_MASK, axis=0)
+        X &= _FRACTION_MASK
+        frac = np.cumsum(X, axis=0, out=X)
         whole += self.counts
         frac += self.frac
         out = whole + (frac >> FRACTION_BITS)
