@@ -8,9 +8,9 @@ Rows (``run_benchmark(quick) -> list[dict]``, keys ``name, value, unit, baseline
 
 - sample generation, samples/s, for an ideal IMU, for a navigation-grade error model
   (warm-up, Gauss-Markov, white noise, scale factor, misalignment, temperature) and for a
-  disturbed base (sway, vibration, raw dither). Baseline: the irreducible vectorised core of any
-  such generator on the same sample count: draw the white noise of both triads, add it to a
-  constant rate, cumulative-sum and floor into counts (numpy only). Target >= 1,000,000 samples/s.
+  disturbed base (sway, vibration, raw dither). Baseline: numpy's own random generation of the
+  arrays the disturbed configuration draws, in the same chunks (18 standard normals and 3 uniforms
+  per sample: the part no implementation avoids). Target >= 1,000,000 samples/s.
 - transmitter throughput in lock-step on the python-can virtual bus, frames/s, per layout:
   ``frames_for_sample`` + ``send`` (E2E counters and CRCs filled by the dbc codec). Baseline:
   raw cantools ``Message.encode`` of the same signal values (counter and CRC taken from our
@@ -72,38 +72,52 @@ def _best(fn, repeats: int) -> float:
     return best
 
 
-def _baseline_generation(n: int, chunk: int) -> None:
+def _baseline_draws(n: int, chunk: int) -> None:
+    """numpy's own random generation of the arrays the disturbed configuration draws per chunk of m
+    samples: white noise (m, 3) and Gauss-Markov (m, 2, 3) standard normals for each triad, the
+    dither's (m, 3) uniforms: 18 normals and 3 uniforms per sample, the irreducible part of it."""
     rng = np.random.default_rng(1)
-    rate = np.array([1e-5, 2e-5, 3e-5, 1e-3, 2e-3, 9.8e-3])
-    acc = np.zeros(6)
     for start in range(0, n, chunk):
         m = min(chunk, n - start)
-        inc = rate + 1e-7 * rng.standard_normal((m, 6))
-        s = np.cumsum(inc, axis=0) + acc
-        acc = s[-1]
-        np.floor(s / 1e-6).astype(np.int64)
+        for _ in range(2):
+            rng.standard_normal((m, 3))
+            rng.standard_normal((m, 2, 3))
+        rng.random((m, 3))
+
+
+BASELINE = "numpy's random generation of the same arrays (18 normals + 3 uniforms per sample), same chunks"
 
 
 def generation_rows(quick: bool) -> list[dict]:
+    """Samples/s of three configurations against :func:`_baseline_draws`, all timed in turn in each of
+    ``repeats`` rounds (best of the rounds), so a change of load falls on every figure alike."""
     n = 200_000 if quick else 2_000_000
     chunk = 100_000
-    repeats = 2 if quick else 3
-    base_s = _best(lambda: _baseline_generation(n, chunk), repeats)
+    repeats = 2 if quick else 5
+    configs = (("ideal IMU", ImuConfig(latitude_rad=0.6)),
+               ("nav-grade errors (warm-up, GM, ARW/VRW, SF, misalignment, temperature)", nav_grade_config()),
+               ("disturbed base (sway, vibration, raw dither) + nav-grade errors", disturbed_config()))
+
+    def run(cfg):
+        g = ImuGenerator(cfg, np.random.default_rng(7))
+        for _ in g.chunks(n, chunk):
+            pass
+
+    base_s = float("inf")
+    best = [float("inf")] * len(configs)
+    for _ in range(repeats):
+        base_s = min(base_s, _best(lambda: _baseline_draws(n, chunk), 1))
+        for i, (_label, cfg) in enumerate(configs):
+            best[i] = min(best[i], _best(lambda cfg=cfg: run(cfg), 1))
     base_rate = n / base_s
     rows = []
-    for label, cfg in (("ideal IMU", ImuConfig(latitude_rad=0.6)),
-                       ("nav-grade errors (warm-up, GM, ARW/VRW, SF, misalignment, temperature)", nav_grade_config()),
-                       ("disturbed base (sway, vibration, raw dither) + nav-grade errors", disturbed_config())):
-        def run(cfg=cfg):
-            g = ImuGenerator(cfg, np.random.default_rng(7))
-            for _ in g.chunks(n, chunk):
-                pass
-        s = _best(run, repeats)
+    for (label, _cfg), s in zip(configs, best):
         rate = n / s
         rows.append({"name": f"sample generation, {label}, chunks of {chunk}", "value": rate, "unit": "samples/s",
-                     "baseline": "numpy core: white noise + cumsum + floor, same samples", "baseline_value": base_rate,
+                     "baseline": BASELINE, "baseline_value": base_rate,
                      "ratio": rate / base_rate, "target": f">= {GEN_TARGET:,.0f} samples/s",
-                     "note": "PASS" if rate >= GEN_TARGET else "below target"})
+                     "note": "PASS" if rate >= GEN_TARGET else "below target",
+                     "detail": f"{n:,} samples, best of {repeats} rounds"})
     return rows
 
 

@@ -122,12 +122,14 @@ class BaseMotion:
             f = f + self.vib_amp * np.sin(np.multiply.outer(t, self.vib_w))
         return f
 
-    def _sway_increments(self, k: np.ndarray, dtheta: np.ndarray, dv: np.ndarray) -> None:
+    def _sway_increments(self, k: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, work: np.ndarray) -> None:
         """The quadrature of :meth:`increments` under sway for one block, into ``dtheta``, ``dv`` (n, 3).
 
         The same floating-point operations, in the same order, as :meth:`_body_vectors` at the
-        4 Gauss-Legendre nodes, laid out axis by axis on contiguous (n, 4) arrays instead of
-        strided (n, 4, 3) ones (faster; every element is computed exactly as before)."""
+        4 Gauss-Legendre nodes (each step's expression is in its comment), laid out axis by axis on
+        contiguous (n, 4) arrays of ``work`` (13, >= n, 4) instead of strided (n, 4, 3) temporaries:
+        every element is computed exactly as before, only faster."""
+        n = k.shape[0]
         dt = self.dt
         t_mid = (k - 0.5) * dt
         w = (0.5 * dt) * _GL_WEIGHTS
@@ -136,42 +138,74 @@ class BaseMotion:
         amp, sw = self.sway_amp, self.sway_w
         amp_w = amp * sw
         e0 = self.euler0
-        s_e, c_e, rate = [], [], []
+        sr, sp, sh, cr, cp, ch, r_dot, p_dot, h_dot, b1, b2, x, tmp = (work[i, :n] for i in range(13))
+        s_e, c_e, rate = (sr, sp, sh), (cr, cp, ch), (r_dot, p_dot, h_dot)
         for j in range(3):  # roll, pitch, heading: angle addition from the interval midpoint
             a_mid = t_mid * sw[j]
             s_mid, c_mid = np.sin(a_mid)[:, None], np.cos(a_mid)[:, None]
-            sin_arg = s_mid * c_off[:, j]
-            sin_arg += c_mid * s_off[:, j]
-            cos_arg = c_mid * c_off[:, j]
-            cos_arg -= s_mid * s_off[:, j]
-            e = e0[j] + amp[j] * sin_arg
-            s_e.append(np.sin(e))
-            c_e.append(np.cos(e))
-            cos_arg *= amp_w[j]
-            rate.append(cos_arg)
-        (sr, sp, sh), (cr, cp, ch), (r_dot, p_dot, h_dot) = s_e, c_e, rate
+            arg = x
+            np.multiply(s_mid, c_off[:, j], out=arg)  # sin(w t) = s_mid c_off + c_mid s_off
+            np.multiply(c_mid, s_off[:, j], out=tmp)
+            arg += tmp
+            ca = rate[j]
+            np.multiply(c_mid, c_off[:, j], out=ca)  # cos(w t) = c_mid c_off - s_mid s_off
+            np.multiply(s_mid, s_off[:, j], out=tmp)
+            ca -= tmp
+            arg *= amp[j]  # e = euler0 + amp sin(w t)
+            arg += e0[j]
+            np.sin(arg, out=s_e[j])
+            np.cos(arg, out=c_e[j])
+            ca *= amp_w[j]  # the Euler rate (amp w) cos(w t)
         w_n, w_u = self.omega_ie_n[1], self.omega_ie_n[2]
-        a0 = -sh * w_n
-        a1 = ch * w_n
-        b1 = cp * a1 + sp * w_u
-        b2 = cp * w_u - sp * a1
+        a0, a1 = sh, ch  # sh and ch are not needed after: a0 = -sh w_N, a1 = ch w_N in their place
+        a0 *= w_n
+        np.negative(a0, out=a0)
+        a1 *= w_n
+        np.multiply(cp, a1, out=b1)  # b1 = cp a1 + sp w_U
+        np.multiply(sp, w_u, out=tmp)
+        b1 += tmp
+        np.multiply(cp, w_u, out=b2)  # b2 = cp w_U - sp a1
+        np.multiply(sp, a1, out=tmp)
+        b2 -= tmp
         g = self.g_n[2]
+        col = np.empty(n)
 
-        def node_sum(x: np.ndarray, out: np.ndarray) -> None:  # the weighted sum over the 4 nodes, in order
+        def node_sum(out: np.ndarray) -> None:  # sum_i x[:, i] w[i] over the 4 nodes, in order
             np.multiply(x[:, 0], w[0], out=out)
-            out += x[:, 1] * w[1]
-            out += x[:, 2] * w[2]
-            out += x[:, 3] * w[3]
+            for i in (1, 2, 3):
+                np.multiply(x[:, i], w[i], out=col)
+                out += col
 
-        x = cr * a0 - sr * b2 + h_dot * sr * cp + p_dot * cr
-        node_sum(x, dtheta[:, 0])
-        x = b1 + r_dot - h_dot * sp
-        node_sum(x, dtheta[:, 1])
-        x = sr * a0 + cr * b2 - h_dot * cr * cp + p_dot * sr
-        node_sum(x, dtheta[:, 2])
-        node_sum(-g * sr * cp, dv[:, 0])
-        node_sum(g * sp, dv[:, 1])
-        node_sum(g * cr * cp, dv[:, 2])
+        np.multiply(cr, a0, out=x)  # omega_x = cr a0 - sr b2 + h' sr cp + p' cr
+        np.multiply(sr, b2, out=tmp)
+        x -= tmp
+        np.multiply(h_dot, sr, out=tmp)
+        tmp *= cp
+        x += tmp
+        np.multiply(p_dot, cr, out=tmp)
+        x += tmp
+        node_sum(dtheta[:, 0])
+        np.add(b1, r_dot, out=x)  # omega_y = b1 + r' - h' sp
+        np.multiply(h_dot, sp, out=tmp)
+        x -= tmp
+        node_sum(dtheta[:, 1])
+        np.multiply(sr, a0, out=x)  # omega_z = sr a0 + cr b2 - h' cr cp + p' sr
+        np.multiply(cr, b2, out=tmp)
+        x += tmp
+        np.multiply(h_dot, cr, out=tmp)
+        tmp *= cp
+        x -= tmp
+        np.multiply(p_dot, sr, out=tmp)
+        x += tmp
+        node_sum(dtheta[:, 2])
+        np.multiply(sr, -g, out=x)  # f = g [-sr cp, sp, cr cp]
+        x *= cp
+        node_sum(dv[:, 0])
+        np.multiply(sp, g, out=x)
+        node_sum(dv[:, 1])
+        np.multiply(cr, g, out=x)
+        x *= cp
+        node_sum(dv[:, 2])
 
     # -- interval integrals ---------------------------------------------------------------------
 
@@ -188,9 +222,10 @@ class BaseMotion:
         else:
             dtheta = np.empty((n, 3))
             dv = np.empty((n, 3))
+            work = np.empty((13, min(n, SWAY_BLOCK), 4))
             for lo in range(0, n, SWAY_BLOCK):  # elementwise per sample: blocking changes no result
                 hi = min(n, lo + SWAY_BLOCK)
-                self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi])
+                self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi], work)
         if self.has_vibration:  # dv + ((2V/w) sin(w t_mid)) sin(w dt/2), in place, operation for operation
             t_mid = (k - 0.5) * dt
             x = np.multiply.outer(t_mid, self.vib_w)

@@ -18,7 +18,8 @@ The cases (issue 9), each in the module named:
 8. campaigns: runs per hour on 1 and 2 workers, the coordinator's memory, Dask's overhead per run
    against the local pool (``campaign``).
 
-The emulator's own benchmark (issue 3: sample generation, lock-step transmitter) is appended.
+The emulator's own benchmark (issues 3 and 19: sample generation, lock-step transmitter) is appended
+(``emulator``).
 ``quick`` runs a reduced set in under a minute (a smoke test: shorter runs, fewer repeats, one
 SocketCAN probe instead of the speed search). What is printed is :mod:`bench.perf.table`.
 """
@@ -32,7 +33,8 @@ from bench.perf.memory import memory_rows
 from bench.perf.pacing import pacing_rows
 from bench.perf.rows import normalise, row
 from bench.perf.socketcan_runs import socketcan_rows
-from bench.perf.throughput import codec_rows, emulator_rows, end_to_end_rows, shim_rows
+from bench.perf.emulator import emulator_rows
+from bench.perf.throughput import codec_rows, end_to_end_rows, shim_rows
 
 
 CASES: dict[str, Callable[[bool], list[dict]]] = {

@@ -1,4 +1,4 @@
-"""Cases 1-3 of ``imu-bench perf`` and the emulator's own benchmark: how fast frames go, in one process.
+"""Cases 1-3 of ``imu-bench perf``: how fast frames go, in one process.
 
 1. end to end: the paper's scenario (300 s) at 100 and 400 Hz, both layouts, recording on;
    real-time factor of the runner's loop against the raw baseline: *the run's own frames*, read
@@ -9,7 +9,7 @@
 3. the DUT shim: microseconds per IMU sample against the codec's check of the same frames
    (``dut_shim.benchmark``);
 
-and the emulator's benchmark (issue 3: sample generation, lock-step transmitter).
+(the emulator's own benchmark is :mod:`bench.perf.emulator`).
 """
 
 from __future__ import annotations
@@ -170,17 +170,4 @@ def shim_rows(quick: bool) -> list[dict]:
                          r["value"], "us/sample", "dbc codec's check of the same frames", r["baseline"],
                          better=LOWER, target=f"<= {benchmark.TARGET_US:g} us" if headline else "", met=met,
                          note="dut_shim.benchmark, stationary IMU at 100 Hz through WAIT, COARSE and FINE"))
-    return rows
-
-
-def emulator_rows(quick: bool) -> list[dict]:
-    from emulator import benchmark
-
-    rows = []
-    for r in benchmark.run_benchmark(quick):
-        met = None
-        if not quick and r.get("target"):
-            met = r.get("note") == "PASS"
-        rows.append(row("emulator", r["name"], r["value"], r["unit"], r["baseline"], r["baseline_value"],
-                         target=r.get("target", ""), met=met))
     return rows
