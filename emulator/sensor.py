@@ -8,6 +8,7 @@ aligned to the absolute sample index, never to a chunk boundary.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -105,6 +106,7 @@ class GaussMarkov:
         self.c1 = np.divide(cov12, self.q1, out=np.zeros(3), where=self.q1 > 0)
         self.c2 = np.sqrt(np.maximum(var_e2 - self.c1**2, 0.0))
         self.a_pow = self.a[None, :] ** np.arange(1, GM_BLOCK + 1)[:, None]  # (B, 3): a^(m+1)
+        self._c12 = np.stack([self.c1, self.c2])  # (2, 3), to scale both normals of a sample at once
         # carried state
         x0 = self.sigma * rng.standard_normal(3) if self.enabled else np.zeros(3)
         self.s = x0.copy()  # state just before the current block (x[0] for block 0)
@@ -127,10 +129,12 @@ class GaussMarkov:
         nb = (p0 + n + B - 1) // B
         last_pos = (p0 + n - 1) % B
         z = self.rng.standard_normal((n, 2, 3))
-        e2 = self.c1 * z[:, 0]
-        e2 += self.c2 * z[:, 1]
+        cz = z * self._c12  # c1 z1 and c2 z2 in one contiguous pass
+        e2 = np.add(cz[:, 0], cz[:, 1])
         # the chunk laid out on its absolute blocks, position-major so each step is contiguous
-        flat = np.zeros((nb * B, 3))
+        flat = np.empty((nb * B, 3))
+        flat[:p0] = 0.0
+        flat[p0 + n:] = 0.0
         np.multiply(self.q1, z[:, 0], out=flat[p0:p0 + n])  # e1
         if p0 > 0:
             flat[p0 - 1] = self.y  # y[p0-1] = a * 0 + y_carried: exactly the carried value
@@ -144,23 +148,16 @@ class GaussMarkov:
         aB = self.a_pow[B - 1]
         S = np.empty((nb, 3))
         S[0] = self.s
-        if nb > 1:
-            ends = Y[B - 1, :-1].tolist()
-            s_ax = [list(map(float, self.s))]
-            aB_l = aB.tolist()
-            prev = s_ax[0]
-            rows = []
-            for end in ends:
-                prev = [end[0] + aB_l[0] * prev[0], end[1] + aB_l[1] * prev[1], end[2] + aB_l[2] * prev[2]]
-                rows.append(prev)
-            S[1:] = rows
-        X_grid = self.a_pow[:, None, :] * S[None, :, :]  # (B, nb, 3): y + a^(m+1) s
-        X_grid += Y
-        X = X_grid.transpose(1, 0, 2).reshape(nb * B, 3)[p0:p0 + n]
+        if nb > 1:  # per axis in plain floats, in block order: s' = end + a^B s
+            for ax, (ends, a_b, s0) in enumerate(zip(Y[B - 1, :-1].T.tolist(), aB.tolist(), self.s.tolist())):
+                S[1:, ax] = list(itertools.accumulate(ends, lambda s_prev, end, a_b=a_b: end + a_b * s_prev,
+                                                      initial=s0))[1:]
+        X_blocks = np.multiply(self.a_pow[None, :, :], S[:, None, :])  # (nb, B, 3): y + a^(m+1) s
+        X_blocks += Y.transpose(1, 0, 2)
+        X = X_blocks.reshape(nb * B, 3)[p0:p0 + n]
         I = np.empty((n, 3))  # x[k-1] tau (1 - a) + e2[k]
-        I[0] = self.x_last
-        I[1:] = X[:-1]
-        I *= self.gain_prev
+        I[0] = self.x_last * self.gain_prev
+        np.multiply(X[:-1], self.gain_prev, out=I[1:])
         I += e2
         if last_pos == B - 1:
             self.s = Y[B - 1, nb - 1] + aB * S[nb - 1]
