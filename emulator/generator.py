@@ -32,6 +32,8 @@ from emulator.motion import BaseMotion
 from emulator.sensor import MAX_CHUNK, GaussMarkov, RollingQuantiser, block_temperature, warmup_integral
 
 _N_STREAMS = 5
+GEN_BLOCK = 16384
+"""Samples generated at a time inside :meth:`ImuGenerator.next_chunk` (a cache-sized piece)."""
 
 
 @dataclass(frozen=True)
@@ -194,12 +196,20 @@ class ImuGenerator:
         return out
 
     def next_chunk(self, n_samples: int) -> ImuChunk:
-        """The next ``n_samples`` samples (0 <= n <= 2**30)."""
+        """The next ``n_samples`` samples (0 <= n <= 2**30).
+
+        A large chunk is generated in pieces of :data:`GEN_BLOCK` samples (so its work arrays stay
+        in the CPU's cache) and joined: chunking never changes a count, so neither does this."""
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
             raise TypeError(f"n_samples must be an int, got {n_samples!r}")
         n = int(n_samples)
         if not 0 <= n <= MAX_CHUNK:
             raise ValueError(f"n_samples must be in 0..{MAX_CHUNK}, got {n}")
+        if n <= GEN_BLOCK:
+            return self._next_block(n)
+        return ImuChunk.concatenate([self._next_block(min(GEN_BLOCK, n - lo)) for lo in range(0, n, GEN_BLOCK)])
+
+    def _next_block(self, n: int) -> ImuChunk:
         k = np.arange(self.next_k, self.next_k + n, dtype=np.int64)
         self.next_k += n
         dt = self.dt
