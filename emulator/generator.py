@@ -32,7 +32,7 @@ from emulator.motion import BaseMotion
 from emulator.sensor import MAX_CHUNK, GaussMarkov, RollingQuantiser, block_temperature, warmup_integral
 
 _N_STREAMS = 5
-GEN_BLOCK = 16384
+GEN_BLOCK = 8192
 """Samples generated at a time inside :meth:`ImuGenerator.next_chunk` (a cache-sized piece)."""
 
 

@@ -127,7 +127,7 @@ class BaseMotion:
 
         The same floating-point operations, in the same order, as :meth:`_body_vectors` at the
         4 Gauss-Legendre nodes (each step's expression is in its comment), laid out axis by axis on
-        contiguous (n, 4) arrays of ``work`` (13, >= n, 4) instead of strided (n, 4, 3) temporaries:
+        contiguous node-major (4, n) arrays of ``work`` (13, 4, >= n) instead of strided (n, 4, 3) temporaries:
         every element is computed exactly as before, only faster."""
         n = k.shape[0]
         dt = self.dt
@@ -138,11 +138,12 @@ class BaseMotion:
         amp, sw = self.sway_amp, self.sway_w
         amp_w = amp * sw
         e0 = self.euler0
-        sr, sp, sh, cr, cp, ch, r_dot, p_dot, h_dot, b1, b2, x, tmp = (work[i, :n] for i in range(13))
+        sr, sp, sh, cr, cp, ch, r_dot, p_dot, h_dot, b1, b2, x, tmp = (work[i, :, :n] for i in range(13))
+        c_off, s_off = c_off[:, :, None], s_off[:, :, None]  # (4, 3, 1): node i, axis j, broadcast over samples
         s_e, c_e, rate = (sr, sp, sh), (cr, cp, ch), (r_dot, p_dot, h_dot)
         for j in range(3):  # roll, pitch, heading: angle addition from the interval midpoint
             a_mid = t_mid * sw[j]
-            s_mid, c_mid = np.sin(a_mid)[:, None], np.cos(a_mid)[:, None]
+            s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
             arg = x
             np.multiply(s_mid, c_off[:, j], out=arg)  # sin(w t) = s_mid c_off + c_mid s_off
             np.multiply(c_mid, s_off[:, j], out=tmp)
@@ -170,11 +171,11 @@ class BaseMotion:
         g = self.g_n[2]
         col = np.empty(n)
 
-        def node_sum(out: np.ndarray) -> None:  # sum_i x[:, i] w[i] over the 4 nodes, in order
-            np.multiply(x[:, 0], w[0], out=out)
+        def node_sum(out: np.ndarray) -> None:  # sum_i x[i] w[i] over the 4 nodes, in order
+            np.multiply(x[0], w[0], out=col)
             for i in (1, 2, 3):
-                np.multiply(x[:, i], w[i], out=col)
-                out += col
+                np.add(col, x[i] * w[i], out=col)
+            out[:] = col
 
         np.multiply(cr, a0, out=x)  # omega_x = cr a0 - sr b2 + h' sr cp + p' cr
         np.multiply(sr, b2, out=tmp)
@@ -222,7 +223,7 @@ class BaseMotion:
         else:
             dtheta = np.empty((n, 3))
             dv = np.empty((n, 3))
-            work = np.empty((13, min(n, SWAY_BLOCK), 4))
+            work = np.empty((13, 4, min(n, SWAY_BLOCK)))
             for lo in range(0, n, SWAY_BLOCK):  # elementwise per sample: blocking changes no result
                 hi = min(n, lo + SWAY_BLOCK)
                 self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi], work)
