@@ -103,21 +103,29 @@ def generation_rows(quick: bool) -> list[dict]:
         for _ in g.chunks(n, chunk):
             pass
 
-    base_s = float("inf")
-    best = [float("inf")] * len(configs)
+    def timed(fn) -> tuple[float, float]:  # (wall s, CPU s of this process)
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        return time.perf_counter() - w0, time.process_time() - c0
+
+    inf = float("inf")
+    base = [inf, inf]
+    best = [[inf, inf] for _ in configs]
     for _ in range(repeats):
-        base_s = min(base_s, _best(lambda: _baseline_draws(n, chunk), 1))
+        base = [min(a, b) for a, b in zip(base, timed(lambda: _baseline_draws(n, chunk)))]
         for i, (_label, cfg) in enumerate(configs):
-            best[i] = min(best[i], _best(lambda cfg=cfg: run(cfg), 1))
-    base_rate = n / base_s
+            best[i] = [min(a, b) for a, b in zip(best[i], timed(lambda cfg=cfg: run(cfg)))]
+    base_rate = n / base[0]
     rows = []
-    for (label, _cfg), s in zip(configs, best):
-        rate = n / s
+    for (label, _cfg), (wall_s, cpu_s) in zip(configs, best):
+        rate = n / wall_s
         rows.append({"name": f"sample generation, {label}, chunks of {chunk}", "value": rate, "unit": "samples/s",
                      "baseline": BASELINE, "baseline_value": base_rate,
                      "ratio": rate / base_rate, "target": f">= {GEN_TARGET:,.0f} samples/s",
                      "note": "PASS" if rate >= GEN_TARGET else "below target",
-                     "detail": f"{n:,} samples, best of {repeats} rounds"})
+                     "detail": (f"{n:,} samples, best of {repeats} rounds; per CPU second (time.process_time, "
+                                f"what a loaded host's preemption does not count) {n / cpu_s:,.0f} samples/s "
+                                f"against the baseline's {n / base[1]:,.0f}")})
     return rows
 
 
