@@ -32,6 +32,8 @@ from emulator.motion import BaseMotion
 from emulator.sensor import MAX_CHUNK, GaussMarkov, RollingQuantiser, block_temperature, warmup_integral
 
 _N_STREAMS = 5
+GEN_BLOCK = 8192
+"""Samples generated at a time inside :meth:`ImuGenerator.next_chunk` (a cache-sized piece)."""
 
 
 @dataclass(frozen=True)
@@ -173,22 +175,41 @@ class ImuGenerator:
         return self.next_k - 1
 
     def _dither_increments(self, n: int) -> np.ndarray:
-        u = self._dither_rng.random((n, 3))
-        dphase = self._dither_f0 * (1.0 + self._dither_r * (2.0 * u - 1.0)) * self.dt
+        # f0 (1 + r (2u - 1)) dt, accumulated from the carried phase; the same operations as
+        # written, in place (the counts must stay bit-identical for a seed)
         acc = np.empty((n + 1, 3))
         acc[0] = self._dither_phase
-        acc[1:] = dphase
-        phase = np.cumsum(acc, axis=0)
+        u = acc[1:]
+        self._dither_rng.random(out=u)
+        u *= 2.0
+        u -= 1.0
+        u *= self._dither_r
+        u += 1.0
+        u *= self._dither_f0
+        u *= self.dt
+        phase = np.cumsum(acc, axis=0, out=acc)
         self._dither_phase = phase[-1].copy()
-        return self._dither_amp * np.diff(np.sin(2.0 * np.pi * phase), axis=0)
+        phase *= 2.0 * np.pi
+        np.sin(phase, out=phase)
+        out = np.subtract(phase[1:], phase[:-1])
+        out *= self._dither_amp
+        return out
 
     def next_chunk(self, n_samples: int) -> ImuChunk:
-        """The next ``n_samples`` samples (0 <= n <= 2**30)."""
+        """The next ``n_samples`` samples (0 <= n <= 2**30).
+
+        A large chunk is generated in pieces of :data:`GEN_BLOCK` samples (so its work arrays stay
+        in the CPU's cache) and joined: chunking never changes a count, so neither does this."""
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
             raise TypeError(f"n_samples must be an int, got {n_samples!r}")
         n = int(n_samples)
         if not 0 <= n <= MAX_CHUNK:
             raise ValueError(f"n_samples must be in 0..{MAX_CHUNK}, got {n}")
+        if n <= GEN_BLOCK:
+            return self._next_block(n)
+        return ImuChunk.concatenate([self._next_block(min(GEN_BLOCK, n - lo)) for lo in range(0, n, GEN_BLOCK)])
+
+    def _next_block(self, n: int) -> ImuChunk:
         k = np.arange(self.next_k, self.next_k + n, dtype=np.int64)
         self.next_k += n
         dt = self.dt

@@ -29,6 +29,9 @@ from emulator.config import ImuConfig
 from emulator.rotation import dcm_from_euler
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
+SWAY_BLOCK = 4096
+"""Samples per block of the sway quadrature: its (block, 4) work arrays stay in the CPU's cache.
+Every operation is elementwise per sample, so the block size changes no result."""
 
 
 class BaseMotion:
@@ -119,6 +122,92 @@ class BaseMotion:
             f = f + self.vib_amp * np.sin(np.multiply.outer(t, self.vib_w))
         return f
 
+    def _sway_increments(self, k: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, work: np.ndarray) -> None:
+        """The quadrature of :meth:`increments` under sway for one block, into ``dtheta``, ``dv`` (n, 3).
+
+        The same floating-point operations, in the same order, as :meth:`_body_vectors` at the
+        4 Gauss-Legendre nodes (each step's expression is in its comment), laid out axis by axis on
+        contiguous node-major (4, n) arrays of ``work`` (13, 4, >= n) instead of strided (n, 4, 3) temporaries:
+        every element is computed exactly as before, only faster."""
+        n = k.shape[0]
+        dt = self.dt
+        t_mid = (k - 0.5) * dt
+        w = (0.5 * dt) * _GL_WEIGHTS
+        off = np.multiply.outer((0.5 * dt) * _GL_NODES, self.sway_w)  # (4, 3)
+        s_off, c_off = np.sin(off), np.cos(off)
+        amp, sw = self.sway_amp, self.sway_w
+        amp_w = amp * sw
+        e0 = self.euler0
+        sr, sp, sh, cr, cp, ch, r_dot, p_dot, h_dot, b1, b2, x, tmp = (work[i, :, :n] for i in range(13))
+        c_off, s_off = c_off[:, :, None], s_off[:, :, None]  # (4, 3, 1): node i, axis j, broadcast over samples
+        s_e, c_e, rate = (sr, sp, sh), (cr, cp, ch), (r_dot, p_dot, h_dot)
+        for j in range(3):  # roll, pitch, heading: angle addition from the interval midpoint
+            a_mid = t_mid * sw[j]
+            s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
+            arg = x
+            np.multiply(s_mid, c_off[:, j], out=arg)  # sin(w t) = s_mid c_off + c_mid s_off
+            np.multiply(c_mid, s_off[:, j], out=tmp)
+            arg += tmp
+            ca = rate[j]
+            np.multiply(c_mid, c_off[:, j], out=ca)  # cos(w t) = c_mid c_off - s_mid s_off
+            np.multiply(s_mid, s_off[:, j], out=tmp)
+            ca -= tmp
+            arg *= amp[j]  # e = euler0 + amp sin(w t)
+            arg += e0[j]
+            np.sin(arg, out=s_e[j])
+            np.cos(arg, out=c_e[j])
+            ca *= amp_w[j]  # the Euler rate (amp w) cos(w t)
+        w_n, w_u = self.omega_ie_n[1], self.omega_ie_n[2]
+        a0, a1 = sh, ch  # sh and ch are not needed after: a0 = -sh w_N, a1 = ch w_N in their place
+        a0 *= w_n
+        np.negative(a0, out=a0)
+        a1 *= w_n
+        np.multiply(cp, a1, out=b1)  # b1 = cp a1 + sp w_U
+        np.multiply(sp, w_u, out=tmp)
+        b1 += tmp
+        np.multiply(cp, w_u, out=b2)  # b2 = cp w_U - sp a1
+        np.multiply(sp, a1, out=tmp)
+        b2 -= tmp
+        g = self.g_n[2]
+        col = np.empty(n)
+
+        def node_sum(out: np.ndarray) -> None:  # sum_i x[i] w[i] over the 4 nodes, in order
+            np.multiply(x[0], w[0], out=col)
+            for i in (1, 2, 3):
+                np.add(col, x[i] * w[i], out=col)
+            out[:] = col
+
+        np.multiply(cr, a0, out=x)  # omega_x = cr a0 - sr b2 + h' sr cp + p' cr
+        np.multiply(sr, b2, out=tmp)
+        x -= tmp
+        np.multiply(h_dot, sr, out=tmp)
+        tmp *= cp
+        x += tmp
+        np.multiply(p_dot, cr, out=tmp)
+        x += tmp
+        node_sum(dtheta[:, 0])
+        np.add(b1, r_dot, out=x)  # omega_y = b1 + r' - h' sp
+        np.multiply(h_dot, sp, out=tmp)
+        x -= tmp
+        node_sum(dtheta[:, 1])
+        np.multiply(sr, a0, out=x)  # omega_z = sr a0 + cr b2 - h' cr cp + p' sr
+        np.multiply(cr, b2, out=tmp)
+        x += tmp
+        np.multiply(h_dot, cr, out=tmp)
+        tmp *= cp
+        x -= tmp
+        np.multiply(p_dot, sr, out=tmp)
+        x += tmp
+        node_sum(dtheta[:, 2])
+        np.multiply(sr, -g, out=x)  # f = g [-sr cp, sp, cr cp]
+        x *= cp
+        node_sum(dv[:, 0])
+        np.multiply(sp, g, out=x)
+        node_sum(dv[:, 1])
+        np.multiply(cr, g, out=x)
+        x *= cp
+        node_sum(dv[:, 2])
+
     # -- interval integrals ---------------------------------------------------------------------
 
     def increments(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,21 +221,18 @@ class BaseMotion:
             dtheta = np.broadcast_to(self.omega_ib_b_rest * dt, (n, 3))
             dv = np.broadcast_to(self.f_ib_b_rest * dt, (n, 3))
         else:
+            dtheta = np.empty((n, 3))
+            dv = np.empty((n, 3))
+            work = np.empty((13, 4, min(n, SWAY_BLOCK)))
+            for lo in range(0, n, SWAY_BLOCK):  # elementwise per sample: blocking changes no result
+                hi = min(n, lo + SWAY_BLOCK)
+                self._sway_increments(k[lo:hi], dtheta[lo:hi], dv[lo:hi], work)
+        if self.has_vibration:  # dv + ((2V/w) sin(w t_mid)) sin(w dt/2), in place, operation for operation
             t_mid = (k - 0.5) * dt
-            t_nodes = t_mid[:, None] + (0.5 * dt) * _GL_NODES[None, :]  # (n, 4)
-            w = (0.5 * dt) * _GL_WEIGHTS
-            # sin/cos of w t at the nodes by angle addition from the interval midpoint
-            # (exact to rounding; two transcendental calls per sample instead of eight)
-            a_mid = np.multiply.outer(t_mid, self.sway_w)[:, None, :]  # (n, 1, 3)
-            off = np.multiply.outer((0.5 * dt) * _GL_NODES, self.sway_w)[None, :, :]  # (1, 4, 3)
-            s_mid, c_mid = np.sin(a_mid), np.cos(a_mid)
-            s_off, c_off = np.sin(off), np.cos(off)
-            w_b, f_b = self._body_vectors(t_nodes, s_mid * c_off + c_mid * s_off, c_mid * c_off - s_mid * s_off)
-            # weighted node sums written out (a fixed summation order whatever the chunk size)
-            dtheta = w_b[:, 0] * w[0] + w_b[:, 1] * w[1] + w_b[:, 2] * w[2] + w_b[:, 3] * w[3]
-            dv = f_b[:, 0] * w[0] + f_b[:, 1] * w[1] + f_b[:, 2] * w[2] + f_b[:, 3] * w[3]
-        if self.has_vibration:
-            t_mid = (k - 0.5) * dt
-            arg = np.multiply.outer(t_mid, self.vib_w)
-            dv = dv + (2.0 * self.vib_amp / self.vib_w) * np.sin(arg) * np.sin(0.5 * self.vib_w * dt)
+            x = np.multiply.outer(t_mid, self.vib_w)
+            np.sin(x, out=x)
+            x *= 2.0 * self.vib_amp / self.vib_w
+            x *= np.sin(0.5 * self.vib_w * dt)
+            x += dv
+            dv = x
         return dtheta, dv

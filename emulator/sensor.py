@@ -8,6 +8,7 @@ aligned to the absolute sample index, never to a chunk boundary.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -105,6 +106,7 @@ class GaussMarkov:
         self.c1 = np.divide(cov12, self.q1, out=np.zeros(3), where=self.q1 > 0)
         self.c2 = np.sqrt(np.maximum(var_e2 - self.c1**2, 0.0))
         self.a_pow = self.a[None, :] ** np.arange(1, GM_BLOCK + 1)[:, None]  # (B, 3): a^(m+1)
+        self._c12 = np.stack([self.c1, self.c2])  # (2, 3), to scale both normals of a sample at once
         # carried state
         x0 = self.sigma * rng.standard_normal(3) if self.enabled else np.zeros(3)
         self.s = x0.copy()  # state just before the current block (x[0] for block 0)
@@ -127,15 +129,16 @@ class GaussMarkov:
         nb = (p0 + n + B - 1) // B
         last_pos = (p0 + n - 1) % B
         z = self.rng.standard_normal((n, 2, 3))
-        e1 = self.q1 * z[:, 0]
-        e2 = self.c1 * z[:, 0] + self.c2 * z[:, 1]
+        cz = z * self._c12  # c1 z1 and c2 z2 in one contiguous pass
+        e2 = np.add(cz[:, 0], cz[:, 1])
         # the chunk laid out on its absolute blocks, position-major so each step is contiguous
-        Y = np.zeros((B, nb, 3))
-        flat = np.zeros((nb * B, 3))
-        flat[p0:p0 + n] = e1
+        flat = np.empty((nb * B, 3))
+        flat[:p0] = 0.0
+        flat[p0 + n:] = 0.0
+        np.multiply(self.q1, z[:, 0], out=flat[p0:p0 + n])  # e1
         if p0 > 0:
             flat[p0 - 1] = self.y  # y[p0-1] = a * 0 + y_carried: exactly the carried value
-        Y[:] = flat.reshape(nb, B, 3).transpose(1, 0, 2)
+        Y = np.ascontiguousarray(flat.reshape(nb, B, 3).transpose(1, 0, 2))
         a = self.a
         m_lo = max(p0 - 1, 0) if nb == 1 else 0
         m_hi = last_pos if nb == 1 else B - 1
@@ -145,22 +148,17 @@ class GaussMarkov:
         aB = self.a_pow[B - 1]
         S = np.empty((nb, 3))
         S[0] = self.s
-        if nb > 1:
-            ends = Y[B - 1, :-1].tolist()
-            s_ax = [list(map(float, self.s))]
-            aB_l = aB.tolist()
-            prev = s_ax[0]
-            rows = []
-            for end in ends:
-                prev = [end[0] + aB_l[0] * prev[0], end[1] + aB_l[1] * prev[1], end[2] + aB_l[2] * prev[2]]
-                rows.append(prev)
-            S[1:] = rows
-        X_grid = Y + self.a_pow[:, None, :] * S[None, :, :]  # (B, nb, 3)
-        X = X_grid.transpose(1, 0, 2).reshape(nb * B, 3)[p0:p0 + n]
-        x_prev = np.empty((n, 3))
-        x_prev[0] = self.x_last
-        x_prev[1:] = X[:-1]
-        I = x_prev * self.gain_prev + e2
+        if nb > 1:  # per axis in plain floats, in block order: s' = end + a^B s
+            for ax, (ends, a_b, s0) in enumerate(zip(Y[B - 1, :-1].T.tolist(), aB.tolist(), self.s.tolist())):
+                S[1:, ax] = list(itertools.accumulate(ends, lambda s_prev, end, a_b=a_b: end + a_b * s_prev,
+                                                      initial=s0))[1:]
+        X_blocks = np.multiply(self.a_pow[None, :, :], S[:, None, :])  # (nb, B, 3): y + a^(m+1) s
+        X_blocks += Y.transpose(1, 0, 2)
+        X = X_blocks.reshape(nb * B, 3)[p0:p0 + n]
+        I = np.empty((n, 3))  # x[k-1] tau (1 - a) + e2[k]
+        I[0] = self.x_last * self.gain_prev
+        np.multiply(X[:-1], self.gain_prev, out=I[1:])
+        I += e2
         if last_pos == B - 1:
             self.s = Y[B - 1, nb - 1] + aB * S[nb - 1]
             self.y = np.zeros(3)
@@ -193,14 +191,16 @@ class RollingQuantiser:
         if n == 0:
             return np.zeros((0, 3), dtype=np.int64)
         x = increments / self.weight
-        peak = float(np.max(np.abs(x)))
-        if not peak < 2.0**31:
+        if not (x.max() < 2.0**31 and -x.min() < 2.0**31):  # NaN fails both
+            peak = float(np.max(np.abs(x)))
             raise OverflowError(
                 f"{what} of {peak:.4g} counts in one sample reaches 2**31: the 32-bit rolling counter "
                 f"would wrap ambiguously (or the value is not finite)")
-        X = np.rint(x * float(_FRACTION_ONE)).astype(np.int64)
+        x *= float(_FRACTION_ONE)
+        X = np.rint(x, out=x).astype(np.int64)
         whole = np.cumsum(X >> FRACTION_BITS, axis=0)
-        frac = np.cumsum(X & _FRACTION_MASK, axis=0)
+        X &= _FRACTION_MASK
+        frac = np.cumsum(X, axis=0, out=X)
         whole += self.counts
         frac += self.frac
         out = whole + (frac >> FRACTION_BITS)
