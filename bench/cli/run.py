@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from bench.run.buses import BusSpec, add_bus_arguments
+from dbc import program
 from bench.errors import BenchError, InputError
 
 NAME = "run"
@@ -52,6 +53,7 @@ def add_arguments(p) -> None:
     p.add_argument("--results-only", action="store_true",
                    help="no frames log and no plot (campaigns): the monitor still checks every frame, the verdict "
                         "is the same; result.json says run.recording false (in-process runs only)")
+    program.add_realtime_arguments(p)  # --realtime [--cpu N]: the emulator's, across processes
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no table: the verdict line only")
 
 
@@ -72,6 +74,9 @@ def run(args) -> int:
     bus = None
     if args.interface is not None and args.interface != "virtual" or args.channel is not None:
         bus = BusSpec.from_args(args)
+    if (args.realtime or args.cpu is not None) and bus is None:
+        raise InputError("--realtime is for paced runs across processes (give -i and -c); an in-process run is "
+                         "lock-step, with no clock to keep")
     if getattr(args, "results_only", False) and bus is not None:
         raise InputError(f"--results-only is for in-process runs; this run is on {bus.describe()}, recorded")
     if bus is None:
@@ -132,7 +137,8 @@ def _run_and_report(args, scenario, bus, speed) -> int:
     from bench.sigguard import GUARD, flush_stdout
 
     out = args.out or runner.default_out_dir(scenario.name)
-    opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, dut_channel=args.dut_channel, log_name="frames" + args.log_format,
+    opts = runner.RunOptions(out_dir=out, bus=bus, speed=speed, dut=args.dut, dut_channel=args.dut_channel,
+                             realtime=args.realtime, cpu=args.cpu, log_name="frames" + args.log_format,
                              progress=(not args.quiet) and sys.stderr.isatty(), plot=not args.no_plot,
                              duration_s=args.duration, force=args.force,
                              # -i virtual: python-can's virtual bus; no -i: the in-memory transport (the same bytes)

@@ -37,6 +37,9 @@ class RunOptions:
     # across processes: the DUT's own channel (same interface); the bench's fault gateway forwards
     # between bus.channel (the IMU's) and it, injecting the scenario's [[faults]] (bench.run.processes)
     dut_channel: str | None = None
+    # across processes: the emulator in real-time mode (SCHED_FIFO where permitted, pinned to ``cpu``)
+    realtime: bool = False
+    cpu: int | None = None
     log_name: str = "frames.log"
     progress: bool = False
     plot: bool = True

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from bench.run import gateway_link, wiring
 from bench.run.buses import open_recording_bus, rx_dropped_frames
 from bench.run.children import console_script as _console_script, last_line as _last_line, read_json as _read_json
 from bench.run.children import spawn as _spawn, stop_process as _stop_process, wait_ready
-from bench.errors import BusError
+from bench.errors import BusError, InputError
 from bench.run.monitor import Monitor
 from bench.run.recorder import Manifest, Recorder, StopSignals
 from bench.report.artifacts import Timeline
@@ -62,6 +63,28 @@ class _TruthSeries:
         return float(r), float(p), float(h)
 
 
+def _check_bus_load(contract, rate_hz: float, speed: float, spec) -> None:
+    """A paced run's worst-case frames against the configured bit rate (dbc.busload.check_paced):
+    above 80 % one warning line, above 100 % refused with the figure. No bit rate given or
+    configured (vcan, a virtual bus): nothing to check against."""
+    if not spec.bitrate:
+        return
+    from dbc import busload
+
+    load = busload.check_paced(contract, rate_hz, speed, spec.bitrate, spec.data_bitrate if spec.fd else None)
+    if load.refuse:
+        raise InputError(f"speed {speed:g}: {load.message}", fields=("speed",))
+    if load.warn:
+        print(f"imu-bench run: warning: {load.message}", file=sys.stderr)
+
+
+def _realtime_args(opts: RunOptions) -> list[str]:
+    """The emulator's real-time mode (SCHED_FIFO, a CPU), as asked for: it says itself what was refused."""
+    if not opts.realtime:
+        return []
+    return ["--realtime", *(["--cpu", str(opts.cpu)] if opts.cpu is not None else [])]
+
+
 # After the emulator exits, the IMU stream counts as ended once the bench has read its last
 # sample, or once no IMU frame has been read for this long (wall seconds): the frames still in the
 # receive queue are read first, so a bench that fell behind never cuts its own run short.
@@ -76,6 +99,7 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
     spec = opts.bus.resolved()
     spec = dataclasses.replace(spec, fd=spec.fd or contract.is_fd)  # cli_args hands every option to the children
     gateway_link.check_layout(scenario, spec, opts.dut_channel)  # one line, before anything is opened
+    _check_bus_load(contract, rate, opts.speed, spec)  # the wire's physics: refused above 100 %, before any process
     via_gateway = opts.dut_channel is not None
     dut_spec = gateway_link.dut_spec(spec, opts.dut_channel) if via_gateway else spec
     bus = open_recording_bus(dut_spec)  # the bench listens where the DUT does: what it got, faults applied
@@ -130,7 +154,7 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                 cmd = [_console_script("imu-emulator"), "--config", str(imu_json), *spec.cli_args(),
                        "--layout", contract.layout, "--speed", repr(opts.speed), "--seed", str(scenario.run.seed),
                        "--duration", repr(t_end), "--summary", str(out / "emulator-summary.json"),
-                       "--ready-file", str(out / "emulator.ready")]
+                       "--ready-file", str(out / "emulator.ready"), *_realtime_args(opts)]
                 procs["emulator"] = _spawn(cmd, out / "emulator.out")
             em = procs.get("emulator")
             t_wall_start = time.monotonic()
