@@ -26,7 +26,10 @@ Re-signing works for the classic layout's E2E P11: CRC-8 SAE J1850 over the Data
 and then the payload without the CRC byte. The kernel's CRC runs over data bytes only, from an
 initial value, so the rule's initial value is the CRC state after the Data ID's two bytes (the
 same table, ``crc = table[crc ^ byte]``): the kernel then computes exactly the P11 CRC
-(tests/bench/test_gateway_kernel.py runs the kernel's algorithm against dbc.e2e). The FD layout's
+(tests/bench/test_gateway_kernel.py runs the kernel's algorithm against dbc.e2e; the printed rules
+were also run in the user-mode Linux guest, Linux 6.1: the frames on the far channel checked as
+intended). ``cangw`` takes ``-c`` only with a modification, so a re-signing rule alone carries an
+``AND`` with all ones, which changes nothing. The FD layout's
 P05 is a CRC-16, which the kernel cannot compute: FD rules (``-X``) are routes only.
 Every other kind needs state (counters, held frames, random draws, a time base): the python
 gateway is the general path, and ``--kernel`` refuses them with the reason.
@@ -147,9 +150,10 @@ def _fault_rules(f, contract: dbc.Contract, head: list[str]) -> tuple[list[list[
             rules.append(head + filt + ["-m", f"AND:D:000.0.{_data(~field & (2 ** 64 - 1))}",
                                         "-m", f"OR:D:000.0.{_data((raw & sig.mask) << sig.start)}"]
                          + _crc_args(s, s.e2e.data_id))
-        elif f.KIND == "wrong_data_id":
+        elif f.KIND == "wrong_data_id":  # cangw takes -c only with a modification: AND with all ones changes nothing
             did = p.get("data_id")
-            rules.append(head + filt + _crc_args(s, s.e2e.data_id ^ 1 if did is None else did))
+            rules.append(head + filt + ["-m", f"AND:D:000.0.{_data(2 ** 64 - 1)}"]
+                         + _crc_args(s, s.e2e.data_id ^ 1 if did is None else did))
         elif f.KIND == "wrong_dlc":
             n = p.get("length_bytes")
             n = s.length - 1 if n is None else n
