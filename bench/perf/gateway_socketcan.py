@@ -115,7 +115,8 @@ def _wait(path: Path, h, what: str, timeout_s: float = 120.0) -> None:
         time.sleep(0.01)
 
 
-def _one(session, name: str, a: str, b: str, duration_s: float, work: Path, layout: str) -> dict | str:
+def _one(session, name: str, a: str, b: str, duration_s: float, work: Path, layout: str, speed: float = 1.0
+         ) -> dict | str:
     """One forwarder between ``a`` and ``b``: started, the probe's frames timed by candump, stopped."""
     from bench.socketcan.session import SocketCANSession
 
@@ -141,6 +142,7 @@ def _one(session, name: str, a: str, b: str, duration_s: float, work: Path, layo
         time.sleep(0.5 if isinstance(session, SocketCANSession) and session.kind == "uml" else 0.1)  # candump has no ready signal
         try:
             r = session.run(me + ["probe", "--send", a, "--duration", repr(duration_s), "--layout", layout,
+                                  "--rate", repr(100.0 * speed),
                                   "--out", str(work / f"{name}.json")],
                             timeout_s=duration_s + 180)
             time.sleep(0.5)  # the last frames through the forwarder
@@ -175,6 +177,24 @@ def measure(session, duration_s: float, layout: str = "classic", repeats: int = 
     return out
 
 
+def zero_loss_speed(session, layout: str, speeds, duration_s: float) -> tuple[float | None, str]:
+    """The highest of the ascending ``speeds`` (x the 100 Hz stream) at which the gateway loses no frame."""
+    a, b = session.channels[0], session.channels[1]
+    work = Path(tempfile.mkdtemp(prefix="imu-bench-perf-gw-speed-"))
+    best, why = None, ""
+    try:
+        for speed in speeds:
+            got = _one(session, "gateway", a, b, duration_s, work, layout, speed)
+            if not isinstance(got, dict) or got["frames_received"] < got["frames_sent"]:
+                why = f"{speed:g}x: " + (got if isinstance(got, str) else
+                                         f"{got['frames_sent'] - got['frames_received']} of {got['frames_sent']} lost")
+                break
+            best = speed
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return best, why
+
+
 def gateway_socketcan_rows(quick: bool) -> list[dict]:
     from bench.perf.rows import row
     from bench.socketcan.host import DEFAULT_CHANNELS
@@ -191,6 +211,14 @@ def gateway_socketcan_rows(quick: bool) -> list[dict]:
         where = s.kind + (f", user-mode Linux {s.guest.info.get('kernel')}, 1 CPU" if s.kind == "uml" else "")
         for layout in ("classic",) if quick else ("classic", "fd"):
             rows += _rows(measure(s, duration_s, layout), layout, where, duration_s)
+        if not quick:
+            speeds = (1.0, 2.0, 4.0, 8.0) if s.kind == "uml" else (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+            for layout in ("classic", "fd"):
+                best, why = zero_loss_speed(s, layout, speeds, 5.0)
+                rows.append(row(CASE, f"highest zero-loss forwarding speed, imu-bench gateway ({layout}, x 100 Hz), "
+                                f"{where}", best, "x 100 Hz", "", None,
+                                note=f"speeds probed {', '.join(f'{v:g}' for v in speeds)}, 5 s each"
+                                     + (f"; stopped at {why}" if why else "") + "; higher is better"))
     return rows
 
 
@@ -226,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     pr.add_argument("--send", required=True)
     pr.add_argument("--duration", type=float, default=5.0)
     pr.add_argument("--layout", choices=("classic", "fd"), default="classic")
+    pr.add_argument("--rate", type=float, default=100.0, help="samples per second")
     pr.add_argument("--out", type=Path, required=True)
     lp = sub.add_parser("loop")
     lp.add_argument("--from", dest="from_ch", required=True)
@@ -234,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--fd", action="store_true")
     a = p.parse_args(argv)
     if a.cmd == "probe":
-        a.out.write_text(json.dumps(probe(a.send, a.duration, a.layout)) + "\n")
+        a.out.write_text(json.dumps(probe(a.send, a.duration, a.layout, a.rate)) + "\n")
     else:
         loop(a.from_ch, a.to_ch, a.ready, a.fd)
     return 0
