@@ -212,7 +212,7 @@ def gateway_socketcan_rows(quick: bool) -> list[dict]:
         for layout in ("classic",) if quick else ("classic", "fd"):
             rows += _rows(measure(s, duration_s, layout), layout, where, duration_s)
         if not quick:
-            speeds = (1.0, 2.0, 4.0, 8.0) if s.kind == "uml" else (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+            speeds = (1.0, 2.0, 4.0, 8.0, 16.0) if s.kind == "uml" else (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
             for layout in ("classic", "fd"):
                 best, why = zero_loss_speed(s, layout, speeds, 5.0)
                 rows.append(row(CASE, f"highest zero-loss forwarding speed, imu-bench gateway ({layout}, x 100 Hz), "
