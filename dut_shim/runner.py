@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 import can
 
+from dbc.socketcan_io import batch_receiver, batch_sender
 from dut_shim.shim import Shim
 
 JITTER_FACTOR = 2.0
@@ -166,6 +168,22 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
     tokens = float(budget)
     t_fill = t0
     overloaded = False
+    # On python-can's SocketCAN bus the drain takes every queued frame in one system call
+    # (dbc.socketcan_io: recvmmsg) instead of three per frame, and a tick's outputs go out in one
+    # sendmmsg; received frames wait here instead of in the kernel's queue, in the same order,
+    # under the same budget. Any other bus: bus.recv(0) and bus.send per frame, as before.
+    batch = batch_receiver(bus)
+    send_batch = batch_sender(bus) if send_here else None
+    queued: deque = deque()
+
+    def poll() -> can.Message | None:
+        if not queued:
+            if batch is None:
+                return bus.recv(timeout=0.0)
+            queued.extend(batch())
+            if not queued:
+                return None
+        return queued.popleft()
 
     stamp = 0.0  # receive time of the frames of this drain: the tick's (the receiver reads on its tick)
 
@@ -178,18 +196,18 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
         tokens = min(depth, tokens + (now - t_fill) * rate)
         t_fill = now
 
-    def next_frame(timeout: float):
+    def next_frame():
         """The next frame if the budget allows one (None: none waiting, or the budget is spent)."""
         nonlocal tokens, carry, overloaded
         if tokens < 1.0:
             if not overloaded and carry is None:  # the budget is spent: is anything still waiting?
-                carry = bus.recv(timeout=0.0)
+                carry = poll()
                 overloaded = carry is not None
             return None
         if carry is not None:
             msg, carry = carry, None
         else:
-            msg = bus.recv(timeout=timeout)
+            msg = poll()
         if msg is not None:
             tokens -= 1.0
         return msg
@@ -213,7 +231,7 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
             cap = now + 0.5 * period
             stamp = speed * (now - t0)
             n = 0
-            while (msg := next_frame(0.0)) is not None:
+            while (msg := next_frame()) is not None:
                 take(msg)
                 n += 1
                 if n % 8 == 0 and clock() >= cap:  # the clock is a system call under user-mode Linux
@@ -228,6 +246,10 @@ def run_on_bus(shim: Shim, bus: can.BusABC, *, clock: Callable[[], float] | None
             frames = shim.tick(speed * (now - t0))
             summary.ticks += 1
             if send_here:
+                if send_batch is not None and frames:  # one system call for what the queue takes now
+                    n_out = send_batch(frames)
+                    summary.frames_sent += n_out
+                    frames = frames[n_out:]
                 for f in frames:
                     try:
                         bus.send(f, timeout=0.01)

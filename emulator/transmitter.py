@@ -34,6 +34,7 @@ from typing import Any, Callable, Iterator, Protocol, Sequence, Union
 import can
 
 import dbc
+from dbc import socketcan_io
 from emulator.config import ConfigError, ImuConfig
 from emulator.generator import ImuChunk, ImuGenerator
 from emulator.timing import Clock, LatenessHistogram, RealClock
@@ -130,6 +131,8 @@ class Transmitter:
         self.tx_drops = 0
         self.tx_retries = 0
         self.last_error = ""
+        # python-can's SocketCAN bus: a sample's frames in one system call (dbc.socketcan_io)
+        self._send_batch = socketcan_io.batch_sender(bus)
 
     # -- frames -------------------------------------------------------------------------------
 
@@ -185,6 +188,10 @@ class Transmitter:
         as its timeout, so a blocking interface never waits past the deadline either."""
         sent = 0
         clock = self.clock
+        if self._send_batch is not None and frames:  # what the queue takes now; the rest as below
+            sent = self._send_batch(frames)
+            self.frames_sent += sent
+            frames = frames[sent:]
         for frame in frames:
             now = clock.monotonic()
             dl = deadline if deadline is not None else now + self.retry_timeout_s

@@ -135,9 +135,14 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
             counts = monitor.counts
             # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
             hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
+            batched = hasattr(bus, "buffered")  # the drop-counting reader takes many frames per system call
             while not stop.stopped:
+                # the clock and the children once per batch the reader takes from the kernel, not per
+                # frame: each is a system call, tens of microseconds inside a user-mode Linux guest
+                fresh = not batched or not bus.buffered
                 m = bus.recv(timeout=0.05)
-                now = time.monotonic()
+                if fresh:
+                    now = time.monotonic()
                 if m is not None:
                     n_imu = counts.imu_frames
                     recorder.on_frame(m)
@@ -156,6 +161,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                         # DUT says after its input stops (a timeout FAULT) is not part of the run.
                         ended_by = "last output"
                         break
+                if not fresh:
+                    continue
                 if now > hard_deadline:
                     # the facts so far are kept: the run is judged incomplete, not lost
                     ended_by = f"hard deadline ({hard_deadline - t_wall_start:.0f} s)"

@@ -11,6 +11,10 @@ this small reader instead:
   counter at the end, which also covers drops after the last frame read;
 - ``SO_RCVBUF`` (``SO_RCVBUFFORCE`` as root, past ``net.core.rmem_max``) enlarged, so a reader
   that falls behind for a while loses nothing;
+- many frames per system call: when its queue here is empty, ``recv`` waits (``select``) and
+  then takes every frame the kernel holds in one ``recvmmsg`` (``dbc.socketcan_io``), so a busy
+  bus costs two system calls per wake-up instead of two per frame (each costs tens of
+  microseconds inside a user-mode Linux guest); ``buffered`` says how many frames it holds;
 - read in the caller's thread. A reader thread would not drain faster under CPython's GIL: a
   thread that wakes for each frame waits up to the switch interval (5 ms) for a busy main
   thread, slower than the main thread reading the socket itself; the large receive buffer is
@@ -25,8 +29,11 @@ from __future__ import annotations
 import select
 import socket
 import struct
+from collections import deque
 
 import can
+
+from dbc.socketcan_io import BatchReceiver
 
 CAN_RAW = 1
 SOL_CAN_RAW = 101
@@ -102,6 +109,16 @@ class DropCountingReader:
             raise
         self._drops_seen = 0
         self._closed = False
+        try:
+            self._batch: BatchReceiver | None = BatchReceiver(self._sock, channel)
+        except OSError:  # no recvmmsg here: one recvmsg per frame
+            self._batch = None
+        self._queue: deque[can.Message] = deque()
+
+    @property
+    def buffered(self) -> int:
+        """Frames already taken from the kernel and not yet returned by :meth:`recv`."""
+        return len(self._queue)
 
     # -- reading ---------------------------------------------------------------------------
 
@@ -115,12 +132,29 @@ class DropCountingReader:
             self._drops_seen = drops
         return msg
 
+    def _read_batch(self) -> None:
+        try:
+            got = self._batch.read()
+        except OSError as err:
+            raise can.CanOperationError(f"receiving on {self.channel}: {err.strerror or err}") from err
+        for msg, drops in got:
+            if drops is not None:
+                self._drops_seen = drops
+            self._queue.append(msg)
+
     def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self._queue:
+            return self._queue.popleft()
         try:
             ready, _, _ = select.select([self._sock], [], [], timeout)
         except (OSError, ValueError) as err:  # the interface went away, or the socket was closed
             raise can.CanOperationError(f"receiving on {self.channel}: {err}") from err
-        return self._read_one() if ready else None
+        if not ready:
+            return None
+        if self._batch is None:
+            return self._read_one()
+        self._read_batch()
+        return self._queue.popleft() if self._queue else None
 
     @property
     def rx_dropped_frames(self) -> int | None:
