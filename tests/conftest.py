@@ -14,9 +14,10 @@
 (not negated), or ``IMU_BENCH_CALIBRATE=1`` in the environment (``IMU_BENCH_SLOW=1``, its name
 when the studies were marked ``slow``, still works).
 
-Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) every ``socketcan`` test is in
-one group, so one worker runs the SocketCAN tier in order on its one provider (a user-mode Linux
-guest is booted once per worker that needs it) while the other takes the rest. The tier measures
+Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the ``socketcan`` tests are in
+two groups (``socketcan_group``), so each runs in order on one worker and its one provider (a
+user-mode Linux guest is booted once per worker that needs it), the two groups side by side,
+while the rest of the suite fills in around them. The tier measures
 the host before it runs (tests/socketcan/socketcan_helpers.py), so a busy neighbour is allowed
 for; so do the paced tests elsewhere (tests/hostprobe.py).
 """
@@ -48,4 +49,17 @@ def pytest_collection_modifyitems(config, items):
         if not asked and item.get_closest_marker("calibration") is not None:
             item.add_marker(skip)
         if item.get_closest_marker("socketcan") is not None:
-            item.add_marker(pytest.mark.xdist_group("socketcan"))
+            item.add_marker(pytest.mark.xdist_group(socketcan_group(item.nodeid)))
+
+
+# The SocketCAN tier in two groups of about equal wall time, each on its own worker with its own
+# guest (a user-mode Linux guest costs about 0.5 GB of the machine's 24 GB): the flood and provider
+# tests (real-time phases, guests of their own) beside the paced scenario and mode runs.
+SOCKETCAN_GROUPS = {"test_tier_flood.py": "socketcan-b", "test_tier_provider.py": "socketcan-b"}
+
+
+def socketcan_group(nodeid: str) -> str:
+    """The xdist group of a ``socketcan`` test: ``socketcan-b`` for the modules named in
+    SOCKETCAN_GROUPS, ``socketcan`` for the rest."""
+    module = nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
+    return SOCKETCAN_GROUPS.get(module, "socketcan")
