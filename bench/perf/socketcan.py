@@ -8,7 +8,10 @@ user-mode Linux guest), with python-can probes (``bench.socketcan.guest``) and
   numbers; the highest rate that loses nothing and keeps the pace;
 - :func:`measure_cangen_periods`, :func:`measure_paced_periods`: receive
   periods (``candump -L`` kernel timestamps) of ``cangen -g``, of a python-can sender on absolute
-  deadlines.
+  deadlines;
+- :func:`syscall_breakdown`, :func:`syscall_costs_us`: where a paced run's time goes inside a
+  user-mode Linux guest: system calls per IMU sample of each process (``strace -c``) and what
+  one costs there.
 
 The bench's own scenarios over SocketCAN and ``imu-bench perf``'s rows are
 :mod:`bench.perf.socketcan_runs`.
@@ -201,3 +204,98 @@ def measure_paced_periods(session: HostSession, *, gap_ms: float = 10.0, count: 
         dump.kill()
         dump.wait(10.0)
     return period_stats([f[0] for f in parse_candump_log(dump.stdout)], gap_ms)
+
+
+_FIND_RUN = r"""
+import os, sys
+for p in os.listdir('/proc'):
+    if p.isdigit():
+        try:
+            a = b' '.join(open(f'/proc/{p}/cmdline', 'rb').read().split(b'\0')).decode(errors='replace')
+        except OSError:
+            continue
+        if int(p) != os.getpid() and sys.argv[1] in a and 'strace' not in a:
+            kind = 'emulator' if 'imu-emulator' in a else 'dut' if 'dut-shim' in a else 'bench' if 'bench.cli.main' in a else ''
+            if kind:
+                print(p, kind)
+"""
+
+
+def parse_strace_summary(text: str) -> dict[str, int]:
+    """``strace -c``'s table: calls per system call (the ``total`` line left out)."""
+    calls: dict[str, int] = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) >= 5 and parts[0][0].isdigit() and parts[-1] != "total":
+            try:
+                calls[parts[-1]] = int(parts[3])
+            except ValueError:
+                continue
+    return calls
+
+
+def syscall_breakdown(session: HostSession, scenario: str, work_dir: Path, *, speed: float = 1.0,
+                      window_s: float = 5.0, channel: str | None = None, imu_id: int = 0x100,
+                      timeout_s: float = 180.0) -> dict:
+    """System calls per IMU sample of the three processes of a paced run (emulator, DUT shim, the
+    bench's recorder), counted by ``strace -c -p`` on each for ``window_s`` in the middle of a run.
+
+    Samples in the window: lines of the bench's recording with ``imu_id`` (one frame per sample)
+    that appeared meanwhile. ``strace`` slows what it traces, so the counts are per sample (what
+    the code does for each), not per second. Returns ``{"samples": n, "per_sample": {process:
+    {syscall: calls / n}}, "total_per_sample": {process: sum}}``; raises SocketCANUnavailable
+    without strace or when the run does not start."""
+    if shutil.which("strace") is None:
+        raise SocketCANUnavailable("strace is not installed: no system call breakdown")
+    channel = channel or session.channels[0]
+    out = Path(work_dir) / f"strace-run-{time.monotonic_ns()}"
+    out.mkdir(parents=True)
+    log = out / "run" / "frames.log"
+    run = session.spawn([session.python, "-m", "bench.cli.main", "run", scenario, "-i", "socketcan", "-c", channel,
+                         "--speed", repr(float(speed)), "--duration", "600", "--out", str(out / "run"),
+                         "--json", str(out / "result.json"), "--quiet", "--no-plot"])
+    needle = f" {channel} {imu_id:03X}#".encode()
+
+    def samples_so_far() -> int:
+        try:
+            return log.read_bytes().count(needle)
+        except FileNotFoundError:
+            return 0
+
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            pids = dict(line.split() for line in session.run([session.python, "-c", _FIND_RUN, str(out)],
+                                                              timeout_s=60).stdout.splitlines())
+            if len(pids) == 3 and samples_so_far() >= 200:
+                break
+            if run.poll() is not None or time.monotonic() > deadline:
+                raise SocketCANUnavailable(f"the run for the system call breakdown did not start: "
+                                           f"{first_line(run.stderr) or run.returncode}")
+            time.sleep(0.5)
+        n0 = samples_so_far()
+        tracers = {kind: session.spawn(["timeout", "-s", "INT", repr(window_s), "strace", "-c", "-p", pid])
+                   for pid, kind in pids.items()}
+        counts = {}
+        for kind, h in tracers.items():
+            h.wait(window_s + 60.0)
+            counts[kind] = parse_strace_summary(h.stderr)
+        n = max(1, samples_so_far() - n0)
+    finally:
+        run.kill()
+        try:
+            run.wait(30.0)
+        except subprocess.TimeoutExpired:
+            pass
+        shutil.rmtree(out, ignore_errors=True)
+    per = {k: {name: c / n for name, c in sorted(v.items(), key=lambda kv: -kv[1])} for k, v in counts.items()}
+    return {"samples": n, "per_sample": per, "total_per_sample": {k: sum(v.values()) for k, v in per.items()}}
+
+
+def syscall_costs_us(session: HostSession) -> dict[str, float]:
+    """Microseconds per system call where the channels live (``guest probe-syscalls``)."""
+    r = session.run([session.python, "-m", "bench.socketcan.guest", "probe-syscalls", "--channel",
+                     session.channels[0]], timeout_s=300.0)
+    if r.returncode != 0:
+        raise SocketCANUnavailable(f"probe-syscalls failed: {first_line(r.stderr) or r.returncode}")
+    return json.loads(r.stdout)

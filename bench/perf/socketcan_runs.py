@@ -124,6 +124,86 @@ def emulator_periods(session: HostSession, scenario: str, work_dir: Path, *, dur
     return period_stats([f[0] for f in parse_candump_log(dump.stdout)], spec.cycle_time_ms)
 
 
+def scenario_at_rate(scenario: str, rate_hz: int, work_dir: Path) -> Path:
+    """A shipped scenario's TOML with its ``[imu] rate_hz`` line set to ``rate_hz`` (a file for a run
+    across processes, which takes a name or a path)."""
+    from bench.scenario import load_scenario
+
+    src = load_scenario(scenario).source
+    if src is None or not Path(src).is_file():
+        raise ValueError(f"scenario {scenario!r} has no source file to rewrite")
+    src = Path(src)
+    lines = src.read_text().splitlines()
+    hits = [i for i, ln in enumerate(lines) if ln.split("#")[0].strip().startswith("rate_hz")]
+    if len(hits) != 1:
+        raise ValueError(f"{src}: expected one rate_hz line, found {len(hits)}")
+    lines[hits[0]] = f"rate_hz = {int(rate_hz)}"
+    out = Path(work_dir) / f"{scenario}-{int(rate_hz)}hz.toml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def python_can_calls_per_sample(layout: str, imu_rate_hz: float = 100.0) -> float:
+    """The baseline of the system call breakdown: python-can's ``SocketcanBus`` makes three system
+    calls per frame on each side (``recv``: ``time()``, ``select``, ``recvmsg``; ``send``: ``time()``,
+    ``select``, ``send``), and a frame of the run is sent once and received twice (DUT, bench): 9 per
+    frame, over the frames per IMU sample at 1x (the DUT's INS outputs included: sent once, read once)."""
+    import dbc
+
+    imu = status = ins = 0.0
+    for spec in dbc.load(layout).messages:
+        per_sample = 1.0 if spec.stream == "imu_sample" else (1000.0 / spec.cycle_time_ms) / imu_rate_hz
+        if spec.stream == "imu_sample":
+            imu += per_sample
+        elif spec.stream.startswith("imu_"):
+            status += per_sample
+        elif spec.stream.startswith("ins_"):
+            ins += per_sample
+    return 9.0 * (imu + status) + 6.0 * ins
+
+
+def syscall_rows(s: HostSession, where: str, work: Path, quick: bool) -> list[dict]:
+    """Where the time goes inside the guest: system calls per IMU sample of each process of a paced
+    run (strace), against python-can's own per-frame calls, and what one system call costs there."""
+    from bench.perf.socketcan import syscall_breakdown, syscall_costs_us
+
+    rows = []
+    cost = syscall_costs_us(s)
+    host_clock_us = _host_clock_us()
+    rows.append(row("6 SocketCAN", f"one system call (clock_gettime) inside {where}", cost["clock_gettime_us"], "us",
+                    "the same call on this host", host_clock_us, better=LOWER,
+                    note="lower is better; inside the guest: select on a CAN socket "
+                    f"{cost.get('select_us', float('nan')):.1f} us, an empty recvmsg "
+                    f"{cost.get('recvmsg_empty_us', float('nan')):.1f} us (user-mode Linux traps each call)"))
+    try:
+        b = syscall_breakdown(s, "paper-fig6-8", work, speed=1.0, window_s=3.0 if quick else 6.0)
+    except SocketCANUnavailable as err:
+        rows.append(row("6 SocketCAN", "system calls per IMU sample (emulator + DUT + bench)", None, "calls", "", None,
+                        better=LOWER, note=str(err)))
+        return rows
+    tot = b["total_per_sample"]
+    detail = "; ".join(f"{k} {tot.get(k, 0):.1f} ({', '.join(f'{n} {c:.1f}' for n, c in list(v.items())[:4])})"
+                       for k, v in b["per_sample"].items())
+    total = sum(tot.values())
+    rows.append(row("6 SocketCAN", f"system calls per IMU sample, paper-fig6-8 (classic, 100 Hz) at 1x over {where}",
+                    total, "calls", "python-can SocketcanBus: 3 per frame sent or received (9 per IMU frame)",
+                    round(python_can_calls_per_sample("classic"), 1), better=LOWER,
+                    note=f"lower is better; strace -c on each process for {b['samples']} samples: {detail}; "
+                         f"x {cost['clock_gettime_us']:.0f} us each inside the guest"))
+    return rows
+
+
+def _host_clock_us(count: int = 20000) -> float:
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter_ns()
+        for _ in range(count):
+            time.monotonic()
+        best = min(best, (time.perf_counter_ns() - t0) / count / 1e3)
+    return best
+
+
 def socketcan_rows(quick: bool) -> list[dict]:
     """Case 6: one row saying why when this machine has no provider; the speed search, or with
     ``quick`` one probe."""
@@ -152,6 +232,7 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
             transport = zero_loss_rate(s, rates, duration_s=1.0 if quick else 10.0, receivers=2)
             for layout, scenario in (("classic", "paper-fig6-8"), ("fd", "paper-fd")):
                 per_1x = contract_frame_rate_hz(layout)
+                target = ">= 8x (issue 19)" if layout == "classic" else ""
                 stopped: list[str] = []
                 best = zero_loss_speed(s, scenario, speeds, duration_s=duration_s, work_dir=work / layout,
                                        log=lambda sp, ok, why, _res: None if ok else stopped.append(f"{sp:g}x: {why}"))
@@ -159,10 +240,21 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
                 rows.append(row("6 SocketCAN", f"highest zero-loss pacing speed, {scenario} ({layout}, 100 Hz, "
                                 f"{per_1x:.0f} frames/s at 1x) over {where}", best, "x real time",
                                 "python-can sender + 2 receivers, zero-loss frame rate / frames per 1x",
-                                None if ceiling is None else round(ceiling, 2),
-                                target="the tier runs at 3x classic, 6x FD", note="higher is better; speeds probed "
+                                None if ceiling is None else round(ceiling, 2), target=target,
+                                met=None if quick or not target else (best or 0.0) >= 8.0,
+                                note="higher is better; speeds probed "
                                 + ", ".join(f"{v:g}" for v in speeds) + f", {duration_s:g} s of IMU time each"
                                 + (f"; stopped at {stopped[0]}" if stopped else "")))
+            fast = scenario_at_rate("paper-fig6-8", 400, work / "400hz")
+            ok400, why400 = _one_run(s, str(fast), work / "x1-400hz", speed=1.0, duration_s=duration_s)
+            per_400 = contract_frame_rate_hz("classic", 400.0)
+            rows.append(row("6 SocketCAN", f"zero loss at 1x, paper-fig6-8 at 400 Hz (classic, {per_400:.0f} frames/s) "
+                            f"over {where}", 1.0 if ok400 else 0.0, "1 = zero loss and pass",
+                            "python-can sender + 2 receivers: the transport's zero-loss frame rate / frames per s",
+                            None if transport is None else round(transport / per_400, 2),
+                            target="zero loss at 1x (issue 19)", met=None if quick else ok400,
+                            note=f"{duration_s:g} s of IMU time: {why400}"))
+            rows.extend(syscall_rows(s, where, work, quick))
             cg = measure_cangen_periods(s, gap_ms=10.0, count=100 if quick else 500)
             em = emulator_periods(s, "paper-fig6-8", work, duration_s=2.0 if quick else 6.0)
             rows.append(row("6 SocketCAN", f"cangen -g 10 period p99 on {s.channels[0]} ({where})", cg.p99_ms, "ms",
@@ -178,6 +270,16 @@ def zero_loss_speed_rows(quick: bool) -> list[dict]:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return rows
+
+
+def _one_run(s: HostSession, scenario: str, work: Path, *, speed: float, duration_s: float) -> tuple[bool, str]:
+    try:
+        r, res, tx = run_scenario_over(s, scenario, work, speed=speed, duration_s=duration_s)
+    except subprocess.TimeoutExpired as err:
+        return False, f"the run did not end within {err.timeout:.0f} s"
+    if r.returncode not in (0, 1):
+        return False, first_line(r.stderr) or f"exit status {r.returncode}"
+    return run_sustained(res, tx)
 
 
 def socketcan_quick_rows(speed: float = 4.0, duration_s: float = 4.0) -> list[dict]:

@@ -4,7 +4,8 @@ Inside a user-mode Linux guest, ``python -m bench.socketcan.guest serve --spool 
 first program the init script starts: it loads the CAN modules, creates the channels, then runs
 the commands that host processes drop into ``DIR/cmd`` (see ``bench/socketcan/uml.py`` for the host
 side and the protocol). The probes (``probe-send``, ``probe-recv``) are the python-can sender
-and receivers of ``bench.perf.socketcan``'s rate measurements.
+and receivers of ``bench.perf.socketcan``'s rate measurements; ``probe-syscalls`` times the
+system calls the bench makes per frame.
 
 Stdlib only at import time and nothing else of ours: this runs before anything is set up.
 """
@@ -305,6 +306,42 @@ def _probe_recv(a: argparse.Namespace) -> int:
     return 0
 
 
+def _probe_syscalls(a: argparse.Namespace) -> int:
+    """Microseconds per system call (best of 5 rounds of ``a.count``): the clock, an empty select
+    and an empty recvmsg on a CAN_RAW socket (no CAN here: those two are left out)."""
+    import socket
+
+    res: dict = {}
+
+    def best_us(f) -> float:
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter_ns()
+            for _ in range(a.count):
+                f()
+            best = min(best, (time.perf_counter_ns() - t0) / a.count / 1e3)
+        return best
+
+    res["clock_gettime_us"] = best_us(time.monotonic)
+    try:
+        sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, 1)
+        sock.bind((a.channel,))
+    except (OSError, AttributeError):
+        sock = None
+    if sock is not None:
+        def recv_empty() -> None:
+            try:
+                sock.recvmsg(72, 64, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                pass
+
+        res["select_us"] = best_us(lambda: select.select([sock], [], [], 0))
+        res["recvmsg_empty_us"] = best_us(recv_empty)
+        sock.close()
+    print(json.dumps(res))
+    return 0
+
+
 def main(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.socketcan.guest")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -325,7 +362,12 @@ def main(argv: Sequence[str]) -> int:
             q.add_argument("--ready", required=True)
             q.add_argument("--timeout", type=float, default=60.0)
             q.add_argument("--idle", type=float, default=2.0)
+    q = sub.add_parser("probe-syscalls", help="microseconds per system call (JSON on stdout)")
+    q.add_argument("--channel", default="vcan0")
+    q.add_argument("--count", type=int, default=2000)
     a = p.parse_args(argv)
+    if a.cmd == "probe-syscalls":
+        return _probe_syscalls(a)
     if a.cmd == "serve":
         return guest_server(a.spool, setup=not a.no_setup)
     if a.cmd == "probe-send":
