@@ -49,8 +49,8 @@ import can, json, sys
 n, out, ch = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 bus = can.Bus(interface="socketcan", channel=ch, fd=True)
 got = []
-while len(got) < n:
-    m = bus.recv(timeout=30)
+while len(got) < n:  # the senders start after it, each a Python start in the guest: tens of s on a loaded host
+    m = bus.recv(timeout=120)
     if m is None:
         break
     got.append({"id": m.arbitration_id, "ext": m.is_extended_id, "fd": m.is_fd, "brs": m.bitrate_switch,

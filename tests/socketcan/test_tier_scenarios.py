@@ -329,10 +329,10 @@ def _pid_of(session, argv0_name: str, marker: str) -> int:
     return pids[0]
 
 
-KILL_AFTER_LINES = 1000  # the emulator is killed once the bench's recording holds this many frames
-# a sample puts at most 7 lines in the recording: its 6 IMU frames, a tenth of the 10 Hz status frame
-# and eight tenths of the DUT's 8 INS messages at 10 Hz (6.9 < 7)
-LINES_PER_SAMPLE_MAX = 7
+KILL_AFTER_SAMPLES = 150  # the emulator is killed once the bench's recording holds this many samples
+# counted by their IMU_GYRO_X frames (one per sample, each with a new sample counter, so each is a
+# sample the bench saw), not by lines: the DUT publishes from its start, and on a loaded host its
+# INS frames alone can fill a line budget before the emulator's first sample arrives
 
 
 def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_session, tmp_path):
@@ -343,8 +343,9 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     out = tmp_path / "run"
     h = socketcan_session.spawn(_run_args("classic", tmp_path, channel=ch, speed=1.0))
     log = out / "frames.log"
+    gyro_x = f" {ch} {dbc.load('classic').spec('IMU_GYRO_X').frame_id:03X}#".encode()
     deadline = time.monotonic() + 120
-    while not (log.exists() and log.read_bytes().count(b"\n") >= KILL_AFTER_LINES):
+    while not (log.exists() and log.read_bytes().count(gyro_x) >= KILL_AFTER_SAMPLES):
         assert h.poll() is None, h.stderr
         assert time.monotonic() < deadline, "the run did not start recording in 120 s"
         time.sleep(0.1)
@@ -356,7 +357,7 @@ def test_a_run_whose_emulator_dies_is_incomplete_and_does_not_pass(socketcan_ses
     n_expected = int(DURATION_S * 100)  # 100 Hz IMU
     assert rc in JUDGED, h.stderr
     assert f["imu_samples_expected"] == n_expected
-    assert KILL_AFTER_LINES // LINES_PER_SAMPLE_MAX <= f["bench_imu_samples_seen"] < n_expected, f
+    assert KILL_AFTER_SAMPLES <= f["bench_imu_samples_seen"] < n_expected, f
     assert f["bench_imu_samples_missing"] == n_expected - f["bench_imu_samples_seen"]
     assert res["t_end_s"] < DURATION_S and res["run"]["imu_t_end_s"] < res["run"]["t_expected_s"] == DURATION_S
     assert res["run"]["emulator_exit_status"] == -9 and res["run"]["emulator_error"]
