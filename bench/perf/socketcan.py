@@ -236,7 +236,7 @@ def parse_strace_summary(text: str) -> dict[str, int]:
 
 def syscall_breakdown(session: HostSession, scenario: str, work_dir: Path, *, speed: float = 1.0,
                       window_s: float = 5.0, channel: str | None = None, imu_id: int = 0x100,
-                      timeout_s: float = 180.0) -> dict:
+                      timeout_s: float = 600.0) -> dict:
     """System calls per IMU sample of the three processes of a paced run (emulator, DUT shim, the
     bench's recorder), counted by ``strace -c -p`` on each for ``window_s`` in the middle of a run.
 
@@ -270,7 +270,9 @@ def syscall_breakdown(session: HostSession, scenario: str, work_dir: Path, *, sp
             if len(pids) == 3 and samples_so_far() >= 200:
                 break
             if run.poll() is not None or time.monotonic() > deadline:
-                raise SocketCANUnavailable(f"the run for the system call breakdown did not start: "
+                raise SocketCANUnavailable(f"the run for the system call breakdown did not start within "
+                                           f"{timeout_s:.0f} s (processes found: {sorted(pids.values())}, "
+                                           f"{samples_so_far()} samples recorded): "
                                            f"{first_line(run.stderr) or run.returncode}")
             time.sleep(0.5)
         n0 = samples_so_far()
