@@ -54,8 +54,10 @@ def pytest_collection_modifyitems(config, items):
 
 # The SocketCAN tier in two groups of about equal wall time, each on its own worker with its own
 # guest (a user-mode Linux guest costs about 0.5 GB of the machine's 24 GB): the flood and provider
-# tests (real-time phases, guests of their own) beside the paced scenario and mode runs.
-SOCKETCAN_GROUPS = {"test_tier_flood.py": "socketcan-b", "test_tier_provider.py": "socketcan-b"}
+# tests (real-time phases, guests of their own) beside the paced scenario and mode runs. Measured on
+# one worker at load average 8-11: flood + provider 602 s, scenarios + modes 642 s (the batch test 45 s).
+SOCKETCAN_GROUPS = {"test_tier_flood.py": "socketcan-b", "test_tier_provider.py": "socketcan-b",
+                    "test_tier_batch.py": "socketcan-b"}
 
 
 def socketcan_group(nodeid: str) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests import hostprobe
-from tests.conftest import calibration_asked
+from tests.conftest import SOCKETCAN_GROUPS, calibration_asked, socketcan_group
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,3 +68,14 @@ def test_the_watch_sees_a_stall_of_the_process_while_the_test_runs():
     assert p.during is not None and p.during.sleeps > 10
     assert p.figures().late_max_s >= p.during.late_max_s >= 0.0
     assert "during it (a watching thread)" in p.text()
+
+
+def test_the_socketcan_tier_is_two_xdist_groups_of_existing_modules():
+    here = Path(__file__).resolve().parent / "socketcan"
+    for module in SOCKETCAN_GROUPS:  # a renamed module would silently fall back to the first group
+        assert (here / module).is_file(), module
+    assert socketcan_group("tests/socketcan/test_tier_flood.py::test_x") == "socketcan-b"
+    assert socketcan_group("tests/socketcan/test_tier_scenarios.py::test_y[fd]") == "socketcan"
+    assert socketcan_group("tests/test_docs.py::test_z") == "socketcan"
+    tier = {p.name for p in here.glob("test_tier_*.py")}
+    assert {socketcan_group(f"tests/socketcan/{m}::t") for m in tier} == {"socketcan", "socketcan-b"}
