@@ -248,7 +248,7 @@ def syscall_breakdown(session: HostSession, scenario: str, work_dir: Path, *, sp
     if shutil.which("strace") is None:
         raise SocketCANUnavailable("strace is not installed: no system call breakdown")
     channel = channel or session.channels[0]
-    out = Path(work_dir) / f"strace-run-{time.monotonic_ns()}"
+    out = Path(work_dir) / f"syscall-count-{time.monotonic_ns()}"  # no "strace" in it: the finder skips tracers by that word
     out.mkdir(parents=True)
     log = out / "run" / "frames.log"
     run = session.spawn([session.python, "-m", "bench.cli.main", "run", scenario, "-i", "socketcan", "-c", channel,
