@@ -189,7 +189,8 @@ def syscall_rows(s: HostSession, where: str, work: Path, quick: bool) -> list[di
     rows.append(row("6 SocketCAN", f"system calls per IMU sample, paper-fig6-8 (classic, 100 Hz) at 1x over {where}",
                     total, "calls", "python-can SocketcanBus: 3 per frame sent or received (9 per IMU frame)",
                     round(python_can_calls_per_sample("classic"), 1), better=LOWER,
-                    note=f"lower is better; strace -c on each process for {b['samples']} samples: {detail}; "
+                    note=f"lower is better; strace -c on each process for {b['samples']} samples (counted from the "
+                         f"recording's growth; the tracers attach one after the other, so about +-20 %): {detail}; "
                          f"x {cost['clock_gettime_us']:.0f} us each inside the guest"))
     return rows
 
