@@ -14,10 +14,9 @@
 (not negated), or ``IMU_BENCH_CALIBRATE=1`` in the environment (``IMU_BENCH_SLOW=1``, its name
 when the studies were marked ``slow``, still works).
 
-Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the ``socketcan`` tests are in
-two groups (``socketcan_group``), so each runs in order on one worker and its one provider (a
-user-mode Linux guest is booted once per worker that needs it), the two groups side by side,
-while the rest of the suite fills in around them. The tier measures
+Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) every ``socketcan`` test is in
+one group (``socketcan_group``), so one worker runs the SocketCAN tier in order on its one provider
+(a user-mode Linux guest is booted once per worker that needs it) while the other takes the rest. The tier measures
 the host before it runs (tests/socketcan/socketcan_helpers.py), so a busy neighbour is allowed
 for; so do the paced tests elsewhere (tests/hostprobe.py).
 """
@@ -52,16 +51,15 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(socketcan_group(item.nodeid)))
 
 
-# The SocketCAN tier in two groups of about equal wall time, each on its own worker with its own
-# guest (a user-mode Linux guest costs about 0.5 GB of the machine's 24 GB): the flood and provider
-# tests (real-time phases, guests of their own) beside the paced scenario and mode runs. Measured on
-# one worker at load average 8-11: flood + provider 602 s, scenarios + modes 642 s (the batch test 45 s).
-SOCKETCAN_GROUPS = {"test_tier_flood.py": "socketcan-b", "test_tier_provider.py": "socketcan-b",
-                    "test_tier_batch.py": "socketcan-b"}
+# The SocketCAN tier in one xdist group, one guest. Two groups with a guest each were tried: the
+# suite is CPU-bound on 2 cores (16 min user + 9 min system for 14 min wall, the system time mostly
+# the guests'), so a second guest added its boot and its own host probes and made both guests'
+# paced runs late, without shortening the whole. A module named here gets a group of its own.
+SOCKETCAN_GROUPS: dict[str, str] = {}
 
 
 def socketcan_group(nodeid: str) -> str:
-    """The xdist group of a ``socketcan`` test: ``socketcan-b`` for the modules named in
-    SOCKETCAN_GROUPS, ``socketcan`` for the rest."""
+    """The xdist group of a ``socketcan`` test: the one named in SOCKETCAN_GROUPS for its module,
+    else ``socketcan``."""
     module = nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
     return SOCKETCAN_GROUPS.get(module, "socketcan")

@@ -70,12 +70,12 @@ def test_the_watch_sees_a_stall_of_the_process_while_the_test_runs():
     assert "during it (a watching thread)" in p.text()
 
 
-def test_the_socketcan_tier_is_two_xdist_groups_of_existing_modules():
+def test_the_socketcan_tier_is_one_xdist_group_of_existing_modules():
     here = Path(__file__).resolve().parent / "socketcan"
-    for module in SOCKETCAN_GROUPS:  # a renamed module would silently fall back to the first group
+    for module in SOCKETCAN_GROUPS:  # a renamed module would silently fall back to the one group
         assert (here / module).is_file(), module
-    assert socketcan_group("tests/socketcan/test_tier_flood.py::test_x") == "socketcan-b"
-    assert socketcan_group("tests/socketcan/test_tier_scenarios.py::test_y[fd]") == "socketcan"
-    assert socketcan_group("tests/test_docs.py::test_z") == "socketcan"
     tier = {p.name for p in here.glob("test_tier_*.py")}
-    assert {socketcan_group(f"tests/socketcan/{m}::t") for m in tier} == {"socketcan", "socketcan-b"}
+    assert len(tier) >= 5
+    groups = {socketcan_group(f"tests/socketcan/{m}::t") for m in tier}
+    assert groups == {"socketcan"} | set(SOCKETCAN_GROUPS.values())
+    assert socketcan_group("tests/test_docs.py::test_z") == "socketcan"

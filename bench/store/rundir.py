@@ -254,7 +254,16 @@ def claim(path: Path, *, force: bool = False, flag: str = "--out") -> RunDir:
 
     path = Path(path)
     created = _make_dir(path, flag)
+    lock_was_there = (path / LOCK_NAME).exists()
     fd = _lock(path, flag)
+
+    def refuse() -> None:  # a directory refused keeps nothing of this call: the lock file goes if it made it
+        if not lock_was_there:
+            try:
+                os.unlink(path / LOCK_NAME)
+            except OSError:
+                pass
+        os.close(fd)
     try:
         entries = sorted(n for n in os.listdir(path) if n != LOCK_NAME)
     except OSError as err:
@@ -264,7 +273,7 @@ def claim(path: Path, *, force: bool = False, flag: str = "--out") -> RunDir:
         return RunDir(path, fd, None, created)
     is_run = "manifest.json" in entries or any(is_run_file(n) for n in entries)
     if not force:
-        os.close(fd)
+        refuse()
         shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
         if is_run:
             raise InputError(f"{flag} {path}: holds a previous run ({shown}); give a new directory, "
@@ -272,7 +281,7 @@ def claim(path: Path, *, force: bool = False, flag: str = "--out") -> RunDir:
         raise InputError(f"{flag} {path}: is not empty ({shown}); give a new or empty directory")
     foreign = [n for n in entries if not (is_run_file(n) and (path / n).is_file() and not (path / n).is_symlink())]
     if foreign or "manifest.json" not in entries:
-        os.close(fd)
+        refuse()
         what = f"holds {foreign[0]!r}, which no run writes" if foreign else "holds no manifest.json"
         raise InputError(f"{flag} {path}: --force replaces a previous run only, and this directory {what}; "
                          "remove it yourself or give another directory")

@@ -104,6 +104,22 @@ def test_lock_is_per_open_file_so_a_second_claim_in_one_process_is_refused(tmp_p
     rundir.claim(tmp_path / "D").release()  # released: free again (only the lock file is in it)
 
 
+def test_a_refused_directory_keeps_nothing_of_the_claim(tmp_path):
+    # a user's directory with files of its own: refused, with and without force, and no lock file
+    # is left behind in it; a lock file that was there before the claim stays (a previous run's)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine\n")
+    for force in (False, True):
+        with pytest.raises(InputError):
+            rundir.claim(mine, force=force)
+        assert sorted(os.listdir(mine)) == ["notes.txt"]
+    (mine / rundir.LOCK_NAME).write_text("")
+    with pytest.raises(InputError, match="is not empty"):
+        rundir.claim(mine)
+    assert sorted(os.listdir(mine)) == [rundir.LOCK_NAME, "notes.txt"]
+
+
 def test_a_previous_run_is_refused_and_left_as_it_was(tmp_path, scenarios):
     a, b = scenarios
     out = tmp_path / "D"

@@ -38,7 +38,7 @@ def read_json(path: Path):
 # The tier's runs go across processes paced at `speed` x real time, so the host must keep up
 # with three processes (emulator, DUT shim, the bench's recorder) at that speed. How fast that
 # is depends on the host and on its load at the time, so the tier measures it at the start:
-# short runs of the scenario at falling speeds, stopping at the first the host kept.
+# short runs of the scenario at rising speeds, stopping at the first the host could not keep.
 
 PROBE_DURATION_S = 4.0  # IMU seconds per probe run: 3 x the paper loop's settling time (1.2 s), 40 INS outputs
 PROBE_SPEEDS = {"classic": (1.0, 2.0, 4.0, 8.0), "fd": (1.0, 2.0, 4.0, 8.0, 16.0)}
@@ -108,18 +108,19 @@ class HostProbe:
 
 
 def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: float | None = None) -> HostProbe:
-    """Short paced runs at falling speeds (PROBE_SPEEDS, highest first), stopping at the first kept up.
+    """Short paced runs at rising speeds (PROBE_SPEEDS), stopping at the first not kept up.
 
-    From the top down, a host that keeps the highest speed is probed with one run instead of one per
-    step (each run costs seconds of start-up in a guest); a slow host walks down the ladder as it used
-    to walk up. ``kept_at``: a speed already known to be kept (the classic layout's, for FD: the same
-    processes with one frame per sample instead of six), so only the speeds above it are probed."""
+    Rising, not falling: the tier runs beside the rest of the suite on a CPU-bound host, which
+    usually keeps only the lowest speeds, so from the bottom up it costs two runs where from the top
+    down it cost four (each seconds of start-up in a guest). ``kept_at``: a speed already known to
+    be kept (the classic layout's, for FD: the same processes with one frame per sample instead of
+    six), so the ladder starts above it."""
     from bench.perf import socketcan_runs as perf
 
     t0 = time.monotonic()
     best = kept_at
     steps = []
-    for speed in sorted((s for s in PROBE_SPEEDS[layout] if kept_at is None or s > kept_at), reverse=True):
+    for speed in (s for s in PROBE_SPEEDS[layout] if kept_at is None or s > kept_at):
         t1 = time.monotonic()
         try:
             r, res, _ = perf.run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
@@ -128,8 +129,8 @@ def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: 
         except subprocess.TimeoutExpired as err:
             ok, why = False, f"did not end within {err.timeout:.0f} s"
         steps.append((speed, ok, why, time.monotonic() - t1))
-        if ok:
-            best = speed
+        if not ok:
             break
+        best = speed
     speed = max(1.0, best / PROBE_MARGIN) if best is not None else 1.0
     return HostProbe(layout, speed, best, steps, time.monotonic() - t0)
