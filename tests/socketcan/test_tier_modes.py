@@ -12,7 +12,7 @@ and = ``kalman``, shortened with ``--duration``. For each:
   scenario and seed), to one LSB of the wire: the child aligned with the same algorithm and the
   same configuration.
 
-Pacing as in test_tier_scenarios.py: a host probe first (short paced runs at falling speeds, the
+Pacing as in test_tier_scenarios.py: a host probe first (short paced runs at rising speeds, the
 runs go at half the highest speed kept, never below 1x); a run the verdict calls inconclusive
 because the host could not keep real time (or the kernel dropped frames) is a skip with the reason.
 """

@@ -7,7 +7,7 @@ The same recording is then replayed by ``canplayer`` into a fresh DUT shim. A th
 ``cangen`` traffic on another ID at a stated bus load. A missing channel is an input error.
 
 Pacing: the runs go at a speed measured on this host at the start of the module
-(``socketcan_helpers.probe_host``: short paced runs at falling speeds, half the highest one the
+(``socketcan_helpers.probe_host``: short paced runs at rising speeds, half the highest one the
 host kept, never below 1x), because a fixed speed that a fast idle host keeps is more than a
 slow or loaded one can. Every run's own facts (kernel drops, samples missing, transmitter and
 DUT lateness: ``kept_up``) then decide what the test may expect: a run that kept up must pass
