@@ -42,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="at exit, write the counters, the alignment state and the fault bits as JSON")
     p.add_argument("--ready-file", type=Path, default=None, metavar="FILE",
                    help="create FILE once the bus is open and signals are handled (for a supervisor)")
+    program.add_realtime_arguments(p)  # --realtime [--cpu N]: the loop thread at SCHED_FIFO where permitted
     return p
 
 
@@ -110,6 +111,9 @@ def _main(args: argparse.Namespace, signals: program.Signals) -> int:
     if not (math.isfinite(args.speed) and args.speed > 0):
         print(f"{PROG}: --speed must be > 0, got {args.speed!r}", file=sys.stderr)
         return 2
+    if args.cpu is not None and not args.realtime:
+        print(f"{PROG}: --cpu {args.cpu} needs --realtime", file=sys.stderr)
+        return 2
     if args.summary is not None and (args.summary.is_dir() or not args.summary.parent.is_dir()):
         print(f"{PROG}: --summary {args.summary}: not a file in an existing directory", file=sys.stderr)
         return 2
@@ -141,6 +145,8 @@ def _main(args: argparse.Namespace, signals: program.Signals) -> int:
         try:
             if args.ready_file is not None:
                 program.write_ready_file(args.ready_file, f"{os.getpid()}")
+            if args.realtime:  # this thread runs the loop: SCHED_FIFO (and the CPU) where permitted
+                print(f"{PROG}: {program.enter_realtime(args.cpu).message}", file=sys.stderr)
             if not signals.stop.is_set():
                 run_on_bus(shim, bus, stop_event=signals.stop, duration_s=args.duration, speed=args.speed,
                            summary=summary)

@@ -78,11 +78,13 @@ def _check_bus_load(contract, rate_hz: float, speed: float, spec) -> None:
         print(f"imu-bench run: warning: {load.message}", file=sys.stderr)
 
 
-def _realtime_args(opts: RunOptions) -> list[str]:
-    """The emulator's real-time mode (SCHED_FIFO, a CPU), as asked for: it says itself what was refused."""
+def _realtime_args(opts: RunOptions, *, dut: bool = False) -> list[str]:
+    """Real-time mode (SCHED_FIFO) for the bench's own children, as asked for: the emulator pinned to
+    ``opts.cpu`` if given, the DUT shim unpinned (both on one CPU would take turns); each says itself
+    what was refused."""
     if not opts.realtime:
         return []
-    return ["--realtime", *(["--cpu", str(opts.cpu)] if opts.cpu is not None else [])]
+    return ["--realtime", *(["--cpu", str(opts.cpu)] if opts.cpu is not None and not dut else [])]
 
 
 # After the emulator exits, the IMU stream counts as ended once the bench has read its last
@@ -141,7 +143,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                 shim_json.write_text(json.dumps(wiring.shim_config(scenario).to_dict(), indent=2) + "\n")
                 cmd = [_console_script("dut-shim"), "--config", str(shim_json), *dut_spec.cli_args(),
                        "--layout", contract.layout, "--speed", repr(opts.speed),
-                       "--summary", str(out / "dut-summary.json"), "--ready-file", str(out / "dut.ready")]
+                       "--summary", str(out / "dut-summary.json"), "--ready-file", str(out / "dut.ready"),
+                       *_realtime_args(opts, dut=True)]
                 procs["dut"] = _spawn(cmd, out / "dut-shim.out")
                 _wait_ready(procs["dut"], out / "dut.ready", out / "dut-shim.out", opts.startup_timeout_s, "dut-shim")
             if via_gateway and not stop.stopped:

@@ -44,3 +44,13 @@ def test_realtime_reaches_the_emulator_command_line(tmp_path: Path):
     assert _realtime_args(RunOptions(out_dir=tmp_path)) == []
     assert _realtime_args(RunOptions(out_dir=tmp_path, realtime=True)) == ["--realtime"]
     assert _realtime_args(RunOptions(out_dir=tmp_path, realtime=True, cpu=1)) == ["--realtime", "--cpu", "1"]
+    # the DUT shim: real-time too, but not pinned to the emulator's CPU
+    assert _realtime_args(RunOptions(out_dir=tmp_path, realtime=True, cpu=1), dut=True) == ["--realtime"]
+
+
+def test_the_dut_shim_takes_realtime_and_refuses_cpu_without_it(tmp_path: Path):
+    cfg = tmp_path / "dut.json"
+    cfg.write_text("{}")
+    r = subprocess.run([sys.executable, "-m", "dut_shim", "--config", str(cfg), "--cpu", "0", "-i", "virtual",
+                        "-c", "x"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--cpu 0 needs --realtime" in r.stderr and "Traceback" not in r.stderr

@@ -83,7 +83,10 @@ FAULTS = [  # windows 0.3 s apart or more: each reaction is over (E2E window 8 s
     {"kind": "restart", "start_s": T_RESTART},
 ]
 DURATION_S = 12.0  # room after the restart for the DUT to resynchronise (restart_valid_s = 1 s)
-SPEEDS = (2.0, 1.0)  # UML keeps 4x classic on one channel; the gateway is a fourth process: half of it
+# 1x only: the guest's one CPU runs four processes (emulator, gateway, DUT, the bench) and two
+# candumps; 2x was never kept in the runs measured (transmitter p99 30-50 ms late against 5 ms, on a
+# quiet host and beside the suite), so trying it first only cost about 50 s of the tier
+SPEEDS = (1.0,)
 ALIGNED, FAULT = 3, 4
 # counters of the DUT's receive checks, frame by frame and per sample assembled: the same frames give
 # the same counts whenever its ticks run (seen equal even in a run whose host did not keep up)
@@ -186,7 +189,9 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
             try:
                 run = socketcan_session.run(
                     _bench("run", str(scen), "-i", "socketcan", "-c", imu_ch, "--dut-channel", dut_ch, "--speed",
-                           repr(speed), "--out", str(d / "run"), "--json", str(d / "result.json"), *common),
+                           # --realtime: the emulator at SCHED_FIFO in the guest (root there), as an IMU
+                           # emulator on a bench would be, so the one CPU goes to the sender first
+                           repr(speed), "--realtime", "--out", str(d / "run"), "--json", str(d / "result.json"), *common),
                     timeout_s=1.5 * DURATION_S / speed + 240.0)
             finally:
                 for h in handles:
