@@ -36,7 +36,7 @@ def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
 
-__all__ = ["EXIT_STATUS", "Interrupted", "Signals", "UsageError", "one_line", "run_program", "say"]
+__all__ = ["EXIT_STATUS", "Interrupted", "Signals", "UsageError", "interrupt_in", "one_line", "run_program", "say"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -150,6 +150,17 @@ def _settle(signals: Signals, argv: list[str] | None, status: int) -> None:
             continue
 
 
+def interrupt_in(err: BaseException) -> Interrupted | None:
+    """The :class:`Interrupted` an exception was raised from (its ``__cause__`` chain), or None."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, Interrupted):
+            return err
+        seen.add(id(err))
+        err = err.__cause__
+    return None
+
+
 def run_program(prog: str, body: Callable[[Signals], int], *, argv: list[str] | None,
                 signals: Signals | None = None, on_interrupt: Callable[[Interrupted], str] | None = None) -> int:
     """``main()`` of a program: :class:`Signals` first, then ``body(signals)`` -> exit status.
@@ -175,6 +186,14 @@ def run_program(prog: str, body: Callable[[Signals], int], *, argv: list[str] | 
             status = 2
             say(f"{prog}: {one_line(err)}")
         except Interrupted as sig:
+            status = sig.exit_status
+            say(f"{prog}: interrupted by {sig.signal_name}{on_interrupt(sig) if on_interrupt else ''}")
+        except RuntimeError as err:
+            # Python < 3.12 wraps an exception raised in __set_name__ in a RuntimeError: a signal
+            # that lands while an imported module creates a class (a dataclass's fields) is still ours
+            sig = interrupt_in(err)
+            if sig is None:
+                raise
             status = sig.exit_status
             say(f"{prog}: interrupted by {sig.signal_name}{on_interrupt(sig) if on_interrupt else ''}")
     except Interrupted as sig:  # a second signal while the first one's line was written

@@ -250,6 +250,34 @@ def test_run_program_turns_known_errors_and_interrupts_into_one_line(capsys, rai
     assert signal.getsignal(signal.SIGINT) is before  # in-process: the caller's handlers back
 
 
+def test_a_signal_while_a_module_creates_a_class_is_still_an_interrupt(capsys):
+    # Python < 3.12 wraps what __set_name__ raises (a dataclass's Field, mid-import) in a RuntimeError;
+    # the signal's Interrupted is its __cause__. Made here the way CPython makes it, on any version.
+    class Trap:
+        def __set_name__(self, owner, name):
+            raise program.Interrupted("SIGTERM")
+
+    def body(signals):
+        try:
+            type("BusSpec", (), {"extra": Trap()})
+        except RuntimeError:
+            raise
+        except program.Interrupted as sig:  # Python >= 3.12: not wrapped
+            raise RuntimeError("Error calling __set_name__ on 'Trap' instance 'extra' in 'BusSpec'") from sig
+        raise AssertionError("__set_name__ was not called")
+
+    assert program.run_program("prog", body, argv=[], on_interrupt=lambda sig: ", at start-up") == 143
+    assert capsys.readouterr().err.splitlines() == ["prog: interrupted by SIGTERM, at start-up"]
+
+
+def test_a_runtime_error_of_its_own_is_not_taken_for_an_interrupt():
+    def body(signals):
+        raise RuntimeError("a bug")
+
+    with pytest.raises(RuntimeError, match="a bug"):
+        program.run_program("prog", body, argv=[])
+
+
 def test_silencing_pythons_cans_logger_is_idempotent():
     import logging
 

@@ -235,4 +235,8 @@ def test_imu_id_flood_keeps_the_tick_faults_and_sigterm_ends_it(socketcan_sessio
         pytest.skip(f"the guest could not keep real time (control {c['state']}, {c['tick_rate_hz']:.1f} Hz) or "
                     f"cangen could not send ({s['counters']['crc_errors']} flood frames reached the DUT): "
                     f"the fault bit cannot be attributed to the flood")
-    assert s["state"] == "fault" and s["fault_bits"] & 1  # FaultImuInvalid is bit 0 of the fault bits
+    # The flood's fault is a stream fault: FaultImuInvalid (bit 0: the E2E window full of CRC errors
+    # for max_invalid_s) or FaultSampleLoss (bit 1: the IMU's own frames lost among the flood's, a
+    # gap in SampleCounter), whichever the DUT meets first; which one depends on how many of the
+    # real frames the flood crowds out of the socket's queue on this host. Not the control's.
+    assert s["state"] == "fault" and s["fault_bits"] & (1 | 2), s["fault_bits"]
