@@ -173,6 +173,10 @@ def run_program(prog: str, body: Callable[[Signals], int], *, argv: list[str] | 
     """
     from dbc.errors import DbcError
 
+    if argv is None:  # the program itself: python-can's MF4 engine only where MF4 is met (dbc.engines)
+        from dbc.engines import defer_mf4_engine
+
+        defer_mf4_engine(sys.argv[1:])
     signals = signals or Signals()
     status = 130
     try:
