@@ -91,12 +91,16 @@ def _ins_outputs(log_path: str | os.PathLike):
     return layout, events, len(frames)
 
 
-def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
+def decode_ins_log(log_path: str | os.PathLike, *, held_repeats: bool = True) -> InsFinal:
     """The final INS state and attitude in a recorded log (any python-can log format).
 
     The layout follows the frames: any CAN FD frame means the FD contract. An attitude counts
     only when all messages of the ``ins_attitude`` stream arrived with a good CRC for the same
     ``SampleCounter`` (the classic layout spreads roll, pitch and heading over three frames).
+    ``held_repeats=False``: the output computed from the log's last IMU sample (its first state and
+    attitude), not a held output the DUT re-sent under the same SampleCounter after its input
+    stopped (a timeout FAULT once the IMU is gone is not the run's: bench.run.processes ends a run
+    at that output); by default the log's last word.
     """
     layout, events, n_frames = _ins_outputs(log_path)
     attitudes = [e for e in events if e[0] == "attitude"]
@@ -106,6 +110,12 @@ def decode_ins_log(log_path: str | os.PathLike) -> InsFinal:
                              f"frame ({len(states)}) in {n_frames} frames")
     _, sc, sig = attitudes[-1]
     state = states[-1][2]
+    if not held_repeats:  # the last sample's events: after the last event of another SampleCounter
+        i = max((j for j, e in enumerate(events) if e[1] != sc), default=-1)
+        group = events[i + 1:]
+        _, sc, sig = next(e for e in group if e[0] == "attitude")
+        state = next((e[2] for e in group if e[0] == "state"),
+                     next((e[2] for e in reversed(events[:i + 1]) if e[0] == "state"), state))
     return InsFinal(layout=layout, sample_counter=sc, align_state=state,
                     align_state_name=ALIGN_STATE_NAMES.get(state, f"state{state}"),
                     roll_rad=float(sig["Roll"]), pitch_rad=float(sig["Pitch"]), heading_rad=float(sig["Heading"]),
@@ -171,7 +181,9 @@ def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = 
     host fell behind real time, the oracle is out of its validity or the scenario cannot
     discriminate) is neither pass nor fail: the test is skipped with the bench's reasons.
 
-    ``truth`` defaults to ``result.json``'s. ``state`` is the final AlignState expected (a name,
+    The run's final output is the one computed from its last IMU sample: a held output the DUT
+    re-sends after the IMU stopped (its input-timeout FAULT, in a candump log that ran on) is not
+    judged. ``truth`` defaults to ``result.json``'s. ``state`` is the final AlignState expected (a name,
     or several): by default FINE or ALIGNED (a run cut short with ``--duration`` ends in FINE);
     ``state="aligned"`` for a run to the end of its fine alignment, None to not check it.
     """
@@ -182,7 +194,7 @@ def check_ins(run: ScenarioRun | str | os.PathLike, *, result: Mapping | None = 
         log = Path(run)
     result = result or {}
     skip_if_inconclusive(result)
-    final = decode_ins_log(log)
+    final = decode_ins_log(log, held_repeats=False)  # the run ends at its last sample's output
     allowed = (state,) if isinstance(state, str) else (tuple(state) if state is not None else None)
     if allowed is not None and final.align_state_name not in allowed:
         raise AssertionError(f"{log}: final AlignState {final.align_state_name!r} ({final.align_state}), "

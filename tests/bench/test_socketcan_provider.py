@@ -170,6 +170,15 @@ def test_decode_ins_records_keeps_the_first_output_of_each_sample(tmp_path):
     assert sorted(recs) == [1, 2]
     assert recs[2].align_state_name == "fine" and recs[2].roll_rad == pytest.approx(0.4, abs=0.5e-8)
     assert plugin.decode_ins_log(tmp_path / "both.log").align_state_name == "fault"  # the last word
+    # the run's output for its last sample: what it computed, not the repeat held after the IMU stopped
+    final = plugin.decode_ins_log(tmp_path / "both.log", held_repeats=False)
+    assert final.align_state_name == "fine" and final.sample_counter == 2
+    assert final.roll_rad == pytest.approx(0.4, abs=0.5e-8)
+    truth = {"roll_rad": 0.4, "pitch_rad": 0.5, "heading_rad": 0.6}
+    plugin.check_ins(tmp_path / "both.log", truth=truth, roll_rad=1e-8, pitch_rad=1e-8, heading_rad=1e-8)
+    # negative control: a DUT that computed FAULT from its last sample fails check_ins
+    with pytest.raises(AssertionError, match="final AlignState 'fault'"):
+        plugin.check_ins(held, truth=truth, roll_rad=1.0, pitch_rad=1.0, heading_rad=1.0)
 
 
 def test_check_ins_passes_within_and_fails_beyond_tolerance(tmp_path):
