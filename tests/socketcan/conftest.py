@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+from socketcan_helpers import TIER_SCENARIOS, probe_host
+
 from bench.socketcan import trust as socketcan_trust
 
 
@@ -30,3 +32,21 @@ def run_py(socketcan_session):
         return r
 
     return run
+
+
+@pytest.fixture(scope="session")
+def probes(socketcan_session, tmp_path_factory):
+    """The host probe per layout, measured once for the tier on first use (socketcan_helpers.probe_host):
+    the tier's modules run in one xdist group, one after the other, on the one provider."""
+    cache = {}
+
+    def get(layout: str):
+        if layout not in cache:
+            # FD carries one frame per sample instead of six: what the host keeps in classic it keeps in FD
+            kept = get("classic").best_kept if layout == "fd" else None
+            cache[layout] = probe_host(socketcan_session, TIER_SCENARIOS[layout], layout,
+                                       tmp_path_factory.mktemp(f"probe-{layout}"), kept_at=kept)
+            print(cache[layout].line())
+        return cache[layout]
+
+    return get

@@ -40,10 +40,11 @@ def read_json(path: Path):
 # is depends on the host and on its load at the time, so the tier measures it at the start:
 # short runs of the scenario at rising speeds, stopping at the first the host could not keep.
 
+TIER_SCENARIOS = {"classic": "paper-fig6-8", "fd": "paper-fd"}  # the tier's scenario per layout (probed)
 PROBE_DURATION_S = 4.0  # IMU seconds per probe run: 3 x the paper loop's settling time (1.2 s), 40 INS outputs
 PROBE_SPEEDS = {"classic": (1.0, 2.0, 4.0, 8.0), "fd": (1.0, 2.0, 4.0, 8.0, 16.0)}
-# A short probe on a shared host sees less of its load swings than the 30 s run after it: the
-# tier runs at half the highest speed kept (never below 1x, the real bench's own pace).
+# A short probe on a shared host sees less of its load swings than the run after it: the tier runs
+# at half the highest speed kept (never below 1x, the real bench's own pace).
 PROBE_MARGIN = 2.0
 INS_CYCLE_S = 0.1  # the INS messages' cycle time (DBC), IMU seconds
 IMU_RATE_HZ = 100.0  # the paper scenarios' IMU rate
@@ -91,28 +92,33 @@ def host_figures(result: dict | None) -> str:
 class HostProbe:
     layout: str
     speed: float  # the speed the tier runs at
-    best_kept: float | None  # the highest probed speed the host kept (None: not even 1x)
+    best_kept: float | None  # the highest probed speed the host kept (None: none of those probed)
     steps: list = field(default_factory=list)  # (speed, kept, why, wall_s)
     wall_s: float = 0.0
-
-    @property
-    def keeps_real_time(self) -> bool:
-        return self.best_kept is not None
 
     def line(self) -> str:
         steps = "; ".join(f"{s:g}x {'kept' if k else 'NOT kept'} ({why}, {w:.1f} s)" for s, k, why, w in self.steps) \
             or "no step run"
         return (f"host probe {self.layout}: runs at {self.speed:g}x (highest kept "
-                f"{'none' if self.best_kept is None else f'{self.best_kept:g}x'}, margin {PROBE_MARGIN:g}); "
+                f"{'none probed' if self.best_kept is None else f'{self.best_kept:g}x'}, margin {PROBE_MARGIN:g}); "
                 f"{steps}; probe {self.wall_s:.1f} s")
 
 
+def worth_probing(speeds, margin: float = PROBE_MARGIN) -> tuple[float, ...]:
+    """The probe speeds whose outcome can change the speed the tier runs at, max(1, kept / margin):
+    those above ``margin``. Keeping 1x or 2x (margin 2) still means a run at 1x, and a host that
+    keeps neither has the run at 1x too (its own facts then skip what needs real time), so probing
+    them only cost guest start-ups (two steps, about 20 s of the tier beside the suite)."""
+    return tuple(s for s in speeds if s / margin > 1.0)
+
+
 def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: float | None = None) -> HostProbe:
-    """Short paced runs at rising speeds (PROBE_SPEEDS), stopping at the first not kept up.
+    """Short paced runs at rising speeds (:func:`worth_probing` of PROBE_SPEEDS), stopping at the
+    first not kept up.
 
     Rising, not falling: the tier runs beside the rest of the suite on a CPU-bound host, which
-    usually keeps only the lowest speeds, so from the bottom up it costs two runs where from the top
-    down it cost four (each seconds of start-up in a guest). ``kept_at``: a speed already known to
+    usually keeps only the lowest speeds, so from the bottom up it costs one run where from the top
+    down it cost several (each seconds of start-up in a guest). ``kept_at``: a speed already known to
     be kept (the classic layout's, for FD: the same processes with one frame per sample instead of
     six), so the ladder starts above it."""
     from bench.perf import socketcan_runs as perf
@@ -120,7 +126,7 @@ def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: 
     t0 = time.monotonic()
     best = kept_at
     steps = []
-    for speed in (s for s in PROBE_SPEEDS[layout] if kept_at is None or s > kept_at):
+    for speed in (s for s in worth_probing(PROBE_SPEEDS[layout]) if kept_at is None or s > kept_at):
         t1 = time.monotonic()
         try:
             r, res, _ = perf.run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,

@@ -3,7 +3,7 @@ vcan1, the bench listening on the DUT's side (``imu-bench run -i socketcan -c vc
 vcan1``), each a process of its own as on a bench; candump on both channels.
 
 One run carries every fault kind, in windows that do not overlap (the tier stays cheap: one run
-across processes, its in-process reference run on this host at the same time): the paper's
+across processes, after its in-process reference run on this host): the paper's
 scenario in fine alignment (FINE from power-on) with a dropout, a stall, a corrupted CRC, ... a
 counter freeze long enough to be a fault (the DUT recovers), and a sender restart last. What is
 asserted:
@@ -170,47 +170,45 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
     scen.write_text(Path(BASE.source).read_text() + to_toml({"faults": FAULTS}))
     scenario = load_scenario(scen)
     common = ["--duration", repr(DURATION_S), "--quiet", "--no-plot"]
-    # the in-process reference, on this host, while the guest runs the processes
-    ref = subprocess.Popen(_bench("run", str(scen), "--out", str(root / "ref"), "--json", str(root / "ref.json"),
-                                  *common), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # the in-process reference first, on this host: run beside the guest it took a CPU from the paced
+    # processes (the guest stalled 150-300 ms with it, the DUT's ticks late by as much)
+    ref = subprocess.run(_bench("run", str(scen), "--out", str(root / "ref"), "--json", str(root / "ref.json"),
+                                *common), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600)
+    assert ref.returncode in (0, 1, 3), ref.stdout
     imu_ch, dut_ch = socketcan_session.channels[0], socketcan_session.channels[1]
     attempts = []
-    try:
-        for speed in SPEEDS:
-            d = root / f"x{speed:g}"
-            dumps = {}
-            handles = []
-            for ch in (imu_ch, dut_ch):
-                (d / ch).mkdir(parents=True)
-                # every data frame and every error frame (error mask all ones)
-                handles.append(spawn_receiver(socketcan_session, ["candump", "-l", f"{ch},0:0,#FFFFFFFF"], ch,
-                                              cwd=d / ch))
-            t0 = time.monotonic()
-            try:
-                run = socketcan_session.run(
-                    _bench("run", str(scen), "-i", "socketcan", "-c", imu_ch, "--dut-channel", dut_ch, "--speed",
-                           # --realtime: the emulator at SCHED_FIFO in the guest (root there), as an IMU
-                           # emulator on a bench would be, so the one CPU goes to the sender first
-                           repr(speed), "--realtime", "--out", str(d / "run"), "--json", str(d / "result.json"), *common),
-                    timeout_s=1.5 * DURATION_S / speed + 240.0)
-            finally:
-                for h in handles:
-                    h.interrupt()  # candump closes its log on SIGINT
-                    h.wait(30)
-            wall = time.monotonic() - t0
-            assert run.returncode in (0, 1, 3), run.stdout + run.stderr
-            res = read_json(d / "result.json")
-            kept, why = gateway_kept_up(res, speed)
-            attempts.append((speed, kept, why, wall))
-            for side, ch in (("imu", imu_ch), ("dut", dut_ch)):
-                logs = list((d / ch).glob("candump-*.log"))
-                assert len(logs) == 1, logs
-                dumps[side] = logs[0]
-            if kept or not _worth_slower(res, speed, SPEEDS[-1]):
-                break
-    finally:
-        out, _ = ref.communicate(timeout=600)
-    assert ref.returncode in (0, 1, 3), out
+    for speed in SPEEDS:
+        d = root / f"x{speed:g}"
+        dumps = {}
+        handles = []
+        for ch in (imu_ch, dut_ch):
+            (d / ch).mkdir(parents=True)
+            # every data frame and every error frame (error mask all ones)
+            handles.append(spawn_receiver(socketcan_session, ["candump", "-l", f"{ch},0:0,#FFFFFFFF"], ch,
+                                          cwd=d / ch))
+        t0 = time.monotonic()
+        try:
+            run = socketcan_session.run(
+                _bench("run", str(scen), "-i", "socketcan", "-c", imu_ch, "--dut-channel", dut_ch, "--speed",
+                       # --realtime: the emulator at SCHED_FIFO in the guest (root there), as an IMU
+                       # emulator on a bench would be, so the one CPU goes to the sender first
+                       repr(speed), "--realtime", "--out", str(d / "run"), "--json", str(d / "result.json"), *common),
+                timeout_s=1.5 * DURATION_S / speed + 240.0)
+        finally:
+            for h in handles:
+                h.interrupt()  # candump closes its log on SIGINT
+                h.wait(30)
+        wall = time.monotonic() - t0
+        assert run.returncode in (0, 1, 3), run.stdout + run.stderr
+        res = read_json(d / "result.json")
+        kept, why = gateway_kept_up(res, speed)
+        attempts.append((speed, kept, why, wall))
+        for side, ch in (("imu", imu_ch), ("dut", dut_ch)):
+            logs = list((d / ch).glob("candump-*.log"))
+            assert len(logs) == 1, logs
+            dumps[side] = logs[0]
+        if kept or not _worth_slower(res, speed, SPEEDS[-1]):
+            break
     x = XRun(speed, res, read_json(root / "ref.json"), read_json(d / "run" / "manifest.json"),
              read_json(root / "ref" / "manifest.json"), dumps, root / "ref" / "frames.log", kept, why, attempts,
              scenario)

@@ -29,7 +29,7 @@ import pytest
 
 import dbc
 from bench.pytest_plugin import wrap_pi
-from socketcan_helpers import host_figures, kept_up, probe_host, read_json
+from socketcan_helpers import host_figures, kept_up, read_json
 
 pytestmark = pytest.mark.socketcan
 
@@ -72,10 +72,10 @@ def _run_args(scenario: Path, out: Path, *, channel: str | None = None, speed: f
 
 
 @pytest.fixture(scope="module")
-def probe(socketcan_session, tmp_path_factory):
-    p = probe_host(socketcan_session, "paper-thermal", "classic", tmp_path_factory.mktemp("probe-modes"))
-    print(p.line())
-    return p
+def probe(probes):
+    # the tier's classic probe (tests/socketcan/conftest.py): paper-thermal is the paper's case with a
+    # DUT mode, the same processes and frames per sample; each run's own facts (kept_up) still decide
+    return probes("classic")
 
 
 @pytest.mark.parametrize("mode", ["thermal", "kalman"])

@@ -6,9 +6,9 @@ independent ``candump -l``, and compared with the in-process run of the same sce
 The same recording is then replayed by ``canplayer`` into a fresh DUT shim. A third run has
 ``cangen`` traffic on another ID at a stated bus load. A missing channel is an input error.
 
-Pacing: the runs go at a speed measured on this host at the start of the module
-(``socketcan_helpers.probe_host``: short paced runs at rising speeds, half the highest one the
-host kept, never below 1x), because a fixed speed that a fast idle host keeps is more than a
+Pacing: the runs go at a speed measured on this host once for the tier (the ``probes`` fixture of
+tests/socketcan/conftest.py, ``socketcan_helpers.probe_host``: short paced runs at the rising speeds
+that can change the outcome, half the highest one the host kept, never below 1x), because a fixed speed that a fast idle host keeps is more than a
 slow or loaded one can. Every run's own facts (kernel drops, samples missing, transmitter and
 DUT lateness: ``kept_up``) then decide what the test may expect: a run that kept up must pass
 and agree with the in-process run; one that did not may not fail the DUT (its verdict must be
@@ -29,11 +29,11 @@ import pytest
 
 import dbc
 from bench.pytest_plugin import decode_ins_records, wrap_pi
-from socketcan_helpers import host_figures, kept_up, probe_host, read_json, spawn_receiver
+from socketcan_helpers import TIER_SCENARIOS, host_figures, kept_up, read_json, spawn_receiver
 
 pytestmark = pytest.mark.socketcan
 
-SCENARIOS = {"classic": "paper-fig6-8", "fd": "paper-fd"}
+SCENARIOS = TIER_SCENARIOS  # the probe runs the same scenarios
 DURATION_S = 12.0  # IMU time per run: 10 x the loop's settling time (settle_s = 1.2 s); the oracle judges all of it
 LSB_RAD = 1e-8  # INS attitude resolution on the wire (DBC scale of Roll/Pitch/Heading)
 BACKGROUND_ID = 0x050  # not in the contract, and of higher priority than all of its messages
@@ -63,23 +63,6 @@ def _run_timeout_s(speed: float) -> float:
 
 
 JUDGED = (0, 1, 3)  # pass, fail, inconclusive: exit statuses of a judged run
-
-
-@pytest.fixture(scope="module")
-def probes(socketcan_session, tmp_path_factory):
-    """The host probe per layout (measured once per module, on first use)."""
-    cache = {}
-
-    def get(layout: str):
-        if layout not in cache:
-            # FD carries one frame per sample instead of six: what the host keeps in classic it keeps in FD
-            kept = get("classic").best_kept if layout == "fd" else None
-            cache[layout] = probe_host(socketcan_session, SCENARIOS[layout], layout,
-                                       tmp_path_factory.mktemp(f"probe-{layout}"), kept_at=kept)
-            print(cache[layout].line())
-        return cache[layout]
-
-    return get
 
 
 def _check_judged_as_the_facts_allow(layout, probe, res, ref) -> None:
