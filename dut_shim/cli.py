@@ -140,13 +140,15 @@ def _main(args: argparse.Namespace, signals: program.Signals) -> int:
     bus = program.open_bus(kwargs, receive_own_messages=False, can_filters=filters)
     summary = RunSummary()
     status = 0
+    realtime = None
     # from here on a signal only stops the loop (run) or marks the summary (finalisation)
     with signals.deferred():
         try:
             if args.ready_file is not None:
                 program.write_ready_file(args.ready_file, f"{os.getpid()}")
             if args.realtime:  # this thread runs the loop: SCHED_FIFO (and the CPU) where permitted
-                print(f"{PROG}: {program.enter_realtime(args.cpu).message}", file=sys.stderr)
+                realtime = program.enter_realtime(args.cpu)
+                print(f"{PROG}: {realtime.message}", file=sys.stderr)
             if not signals.stop.is_set():
                 run_on_bus(shim, bus, stop_event=signals.stop, duration_s=args.duration, speed=args.speed,
                            summary=summary)
@@ -154,6 +156,8 @@ def _main(args: argparse.Namespace, signals: program.Signals) -> int:
             print(f"{PROG}: bus error, {program.describe_bus(kwargs)}: {program.reason(err)}", file=sys.stderr)
             status = 2
         finally:
+            if realtime is not None:  # real time for the loop only, not for the summary and the exit
+                realtime.restore()
             bus.shutdown()
         if args.summary is not None:
             while True:  # a signal during the write: write again, marked interrupted

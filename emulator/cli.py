@@ -125,6 +125,7 @@ def _run(args, signals: program.Signals) -> int:
         raise UsageError(f"--cpu {args.cpu} needs --realtime")
     _check_bus_load(args, contract, config, kwargs)
     # from here a signal only stops the send loop: the summary says how far it got
+    realtime = None
     with signals.deferred():
         bus = program.open_bus(kwargs)
         try:
@@ -136,7 +137,8 @@ def _run(args, signals: program.Signals) -> int:
             if args.ready_file:
                 program.write_ready_file(args.ready_file, f"{seed}")
             if args.realtime:  # this thread sends: it gets SCHED_FIFO (and the CPU) where permitted
-                program.say(f"{PROG}: {program.enter_realtime(args.cpu).message}")
+                realtime = program.enter_realtime(args.cpu)
+                program.say(f"{PROG}: {realtime.message}")
             if args.start_delay > 0:
                 signals.stop.wait(args.start_delay)
             if signals.stop.is_set():
@@ -149,6 +151,10 @@ def _run(args, signals: program.Signals) -> int:
                 except (dbc.DbcError, OverflowError) as err:
                     raise UsageError(f"transmission stopped: {err}") from err
         finally:
+            # real time for the paced loop only: the summary and the exit (100+ ms of CPU in a
+            # user-mode Linux guest) at SCHED_FIFO would hold off a DUT of the same priority
+            if realtime is not None:
+                realtime.restore()
             bus.shutdown()
         interrupted = signals.caught
         line = f"{PROG}: {stats.summary_line()}, seed {seed}" + (f", stopped by {interrupted}" if interrupted else "")

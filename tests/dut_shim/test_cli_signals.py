@@ -155,3 +155,26 @@ def test_the_handlers_come_before_the_heavy_imports():
     code = f"import sys, dut_shim.cli; print(sorted(m for m in {heavy!r} if m in sys.modules), 'dbc.program' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "[] True", r.stdout + r.stderr
+
+
+def test_realtime_is_left_before_the_summary(tmp_path, monkeypatch):
+    """SCHED_FIFO for the loop only (dut_shim.cli): the summary and the exit run at the policy the
+    process had, so they never hold off another real-time process of the bench on one CPU."""
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    seen = []
+    real = cli.write_summary
+
+    def spy(path, report):
+        seen.append((os.sched_getscheduler(0), os.sched_getaffinity(0)))
+        real(path, report)
+
+    monkeypatch.setattr(cli, "write_summary", spy)
+    try:
+        status = cli.main(["-i", "virtual", "-c", channel(), "--config", str(write_config(tmp_path)),
+                           "--duration", "0.2", "--realtime", "--summary", str(tmp_path / "s.json")])
+        after = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    finally:  # main() ran in this test's thread: put it back whatever was granted
+        os.sched_setscheduler(0, before[0], os.sched_param(0))
+        os.sched_setaffinity(0, before[1])
+    assert status == 0
+    assert seen == [before] and after == before

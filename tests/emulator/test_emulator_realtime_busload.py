@@ -70,6 +70,32 @@ def test_realtime_says_what_it_got_in_one_line(tmp_path, capsys):
     assert lines[0] == granted or lines[0].startswith(refused), lines[0]
 
 
+def test_realtime_is_left_before_the_summary_and_the_exit(tmp_path, monkeypatch):
+    """SCHED_FIFO for the paced loop only: the summary and the exit at FIFO held off a DUT of the
+    same priority on one CPU (measured in a user-mode Linux guest: the DUT's sleep overshot by
+    70 ms while the emulator wrote its summary and exited). Checked where the summary is written."""
+    ch = f"emulator-rt-leave-{os.getpid()}"
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    cpu = min(os.sched_getaffinity(0))
+    seen = []
+    write = program.write_atomic
+
+    def spy(path, text):
+        seen.append((os.sched_getscheduler(0), os.sched_getaffinity(0)))
+        write(path, text)
+
+    monkeypatch.setattr(program, "write_atomic", spy)
+    try:
+        rc = main(["--config", str(_cfg(tmp_path)), "-i", "virtual", "-c", ch, "--duration", "0.02", "--realtime",
+                   "--cpu", str(cpu), "--summary", str(tmp_path / "s.json")])
+        after = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    finally:
+        os.sched_setscheduler(0, before[0], os.sched_param(0))
+        os.sched_setaffinity(0, before[1])
+    assert rc == 0 and (tmp_path / "s.json").exists()
+    assert seen == [before] and after == before  # policy and CPUs back while the summary was written
+
+
 def test_refused_fifo_is_one_line_and_goes_on(monkeypatch):
     def refuse(*_a):
         raise PermissionError(1, "Operation not permitted")
