@@ -65,3 +65,12 @@ def restore_mf4_engine() -> None:
         for package in ("can.io", "can"):
             if package in sys.modules:
                 setattr(sys.modules[package], cls_name, cls)
+
+
+def mf4_available() -> bool:
+    """Whether python-can can read and write MF4 here: the engine restored if it was deferred, and
+    installed (``importlib.util.find_spec``)."""
+    import importlib.util
+
+    restore_mf4_engine()
+    return importlib.util.find_spec(ENGINE) is not None

@@ -76,6 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "frames are forwarded")
     p.add_argument("--summary", type=Path, default=None, metavar="FILE",
                    help="write the summary (frames, bus errors, latency, faults) as JSON to this file at the end")
+    program.add_realtime_arguments(p)
     p.add_argument("--kernel", action="store_true",
                    help="print the Linux kernel CAN gateway (cangw) rules for these faults instead of forwarding; "
                         "a kind the kernel cannot do is refused with the reason")
@@ -96,10 +97,13 @@ def run(args) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+    if args.cpu is not None and not args.realtime:
+        raise InputError(f"--cpu {args.cpu} needs --realtime")
     if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= 100000):
         raise InputError(f"--rate must be a sample rate in (0, 100000] Hz, got {args.rate}")
     opts = GatewayOptions(imu_side=_side_namespace(args, "from"), ins_side=_side_namespace(args, "to"),
                           layout=args.layout, dbc=args.dbc, faults=args.faults, scenario=args.scenario,
                           rate_hz=args.rate, record=args.record, duration_s=args.duration,
-                          ready_file=args.ready_file, summary=args.summary, kernel=args.kernel)
+                          ready_file=args.ready_file, summary=args.summary, kernel=args.kernel,
+                          realtime=args.realtime, cpu=args.cpu)
     return run_gateway(opts)

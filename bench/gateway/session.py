@@ -35,6 +35,8 @@ class GatewayOptions:
     ready_file: Path | None = None
     summary: Path | None = None
     kernel: bool = False
+    realtime: bool = False  # SCHED_FIFO for the forwarding threads where permitted (dbc.program.enter_realtime)
+    cpu: int | None = None  # with realtime: pinned to this CPU
 
 
 def _contract(opts: GatewayOptions, scenario):
@@ -181,7 +183,13 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
         gw = Gateway(buses[0], buses[1], live=live, recorder=record)
         status = "complete"
         failed: BaseException | None = None
+        realtime = None
         try:
+            if opts.realtime:  # before the threads start: they inherit the policy (a bench's forwarding unit)
+                from dbc import program
+
+                realtime = program.enter_realtime(opts.cpu)
+                print(f"imu-bench: gateway {realtime.message}", file=sys.stderr)
             gw.start()
             if opts.ready_file is not None:
                 try:
@@ -201,6 +209,8 @@ def run_gateway(opts: GatewayOptions, *, stop_event=None, on_ready=None) -> int:
             raise
         finally:
             gw.stop()
+            if realtime is not None:  # the record and the summary at the policy the process had
+                realtime.restore()
             drops = {side: rx_dropped_frames(b) for side, b in zip(("imu_side", "ins_side"), buses)}
             for b in buses:
                 try:

@@ -143,13 +143,14 @@ def side_args(spec: BusSpec, prefix: str) -> list[str]:
     return out
 
 
-def gateway_command(exe: list[str], spec: BusSpec, dut: BusSpec, layout: str, scenario_file: Path, out: Path
-                    ) -> list[str]:
+def gateway_command(exe: list[str], spec: BusSpec, dut: BusSpec, layout: str, scenario_file: Path, out: Path,
+                    extra: tuple[str, ...] | list[str] = ()) -> list[str]:
     """``imu-bench gateway`` between the IMU's channel and the DUT's: the run's scenario (its faults,
-    rate and seed, the in-process run's random streams), recording into out/gateway."""
+    rate and seed, the in-process run's random streams), recording into out/gateway; ``extra``:
+    more of its flags (the run's real-time mode)."""
     return [*exe, "gateway", *side_args(spec, "from"), *side_args(dut, "to"), "--layout", layout,
             "--scenario", str(scenario_file), "--record", str(out / GATEWAY_DIR),
-            "--ready-file", str(out / "gateway.ready")]
+            "--ready-file", str(out / "gateway.ready"), *extra]
 
 
 def gateway_report(out: Path) -> dict:

@@ -178,6 +178,12 @@ class Monitor:
         """The full index of the newest IMU sample the bench has read (None before the first)."""
         return self._k_imu
 
+    @property
+    def sc_imu_latest(self) -> int | None:
+        """The SampleCounter of the newest IMU sample the bench has read, as on the wire (a sender
+        restart starts it again while :attr:`k_imu_latest` goes on)."""
+        return self._last_sample_sc
+
     def on_frame(self, frame: can.Message) -> None:
         r = self._check(frame)
         spec = r.spec

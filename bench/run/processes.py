@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -80,8 +81,10 @@ def _check_bus_load(contract, rate_hz: float, speed: float, spec) -> None:
 
 def _realtime_args(opts: RunOptions, *, dut: bool = False) -> list[str]:
     """Real-time mode (SCHED_FIFO) for the bench's own children, as asked for: the emulator pinned to
-    ``opts.cpu`` if given, the DUT shim unpinned (both on one CPU would take turns); each says itself
-    what was refused."""
+    ``opts.cpu`` if given, the DUT shim and the gateway unpinned (on one CPU they would take turns);
+    each says itself what was refused. A gateway at normal priority beside them delivered the IMU's
+    samples to the DUT bunched (1 to 30 ms apart instead of 10, in a user-mode Linux guest), and
+    the DUT's E2E window saw NONEWDATA checks."""
     if not opts.realtime:
         return []
     return ["--realtime", *(["--cpu", str(opts.cpu)] if opts.cpu is not None and not dut else [])]
@@ -149,7 +152,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                 _wait_ready(procs["dut"], out / "dut.ready", out / "dut-shim.out", opts.startup_timeout_s, "dut-shim")
             if via_gateway and not stop.stopped:
                 cmd = gateway_link.gateway_command([_console_script("imu-bench")], spec, dut_spec, contract.layout,
-                                                   gateway_link.write_scenario(scenario, out, t_end), out)
+                                                   gateway_link.write_scenario(scenario, out, t_end), out,
+                                                   _realtime_args(opts, dut=True))
                 procs["gateway"] = _spawn(cmd, out / "gateway.out")
                 _wait_ready(procs["gateway"], out / "gateway.ready", out / "gateway.out", opts.startup_timeout_s,
                             "imu-bench gateway")
@@ -165,6 +169,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
             imu_done_at = None
             last_imu_rx = last_output_rx = t_wall_start
             k_output = -1
+            sc_last = None  # the SampleCounter of the IMU's last sample, once the emulator has ended
+            quiet_s, next_look = 3.0 / (rate * opts.speed), 0.0  # 3 IMU periods without a frame: look
             counts = monitor.counts
             # a hard deadline: the IMU's own duration at the pacing speed, plus start-up slack
             hard_deadline = time.monotonic() + t_end / opts.speed * 1.5 + opts.startup_timeout_s + 10.0
@@ -192,7 +198,8 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                     if seen - last_seen >= 256:
                         progress.update(seen - last_seen)
                         last_seen = seen
-                    if monitor.last_row is not None and monitor.last_row.k >= n_total:
+                    if monitor.last_row is not None and (monitor.last_row.k >= n_total or (
+                            sc_last is not None and monitor.last_row.k & 0xFFFF == sc_last)):
                         # the DUT's output for the IMU's last sample is in: the run is over. What a
                         # DUT says after its input stops (a timeout FAULT) is not part of the run.
                         ended_by = "last output"
@@ -203,6 +210,16 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                     # the facts so far are kept: the run is judged incomplete, not lost
                     ended_by = f"hard deadline ({hard_deadline - t_wall_start:.0f} s)"
                     break
+                if sc_last is None and now - last_imu_rx > quiet_s and now >= next_look:
+                    # the IMU's stream paused: has the emulator ended (its summary is written as its loop
+                    # ends, before it exits) and has the bench read every frame it says it sent? Then its
+                    # last sample is the newest one read (a sender restart starts SampleCounter again),
+                    # and the DUT's output for it ends the run as above, before the DUT's input timeout
+                    next_look = now + 0.1
+                    sent = _read_json(out / "emulator-summary.json").get("frames_sent")
+                    read = imu_side.imu_frames if imu_side is not None else counts.imu_frames
+                    if isinstance(sent, int) and 0 <= sent <= read:
+                        sc_last = monitor.sc_imu_latest
                 if em.poll() is not None:
                     # the IMU is done once the bench has read its last sample (or its stream has been
                     # quiet for IMU_QUIET_S: the rest was lost, or a fault took it); then the DUT has one
@@ -223,6 +240,11 @@ def run_across_processes(scenario, contract, out: Path, opts: RunOptions) -> Run
                         raise BusError(f"{what} exited early with status {procs[name].returncode}: "
                                        f"{_last_line(out / (what.split()[-1] + '.out'))}")
             if ended_by == "last output" and not stop.stopped:
+                # the run is over: the DUT is stopped now, before the emulator's exit, so its summary
+                # (its counters, its lateness) is the run's and not what it did once its input
+                # stopped (an input timeout, then FAULT after faults.max_invalid_s)
+                if "dut" in procs and procs["dut"].poll() is None:
+                    procs["dut"].send_signal(signal.SIGINT)
                 _drain_after_last_output(em, bus, recorder, monitor, imu_side)
             if stop.stopped:
                 interrupted = stop.signal_name

@@ -177,13 +177,10 @@ def numbered_channels(write, suffix: str):
 def require_mf4(where: str) -> None:
     """ASAM MDF 4 through python-can's MF4 writer and reader needs asammdf (an optional extra):
     without it, one line naming the setting and the extra; deferred at start (dbc.engines): loaded."""
-    import importlib.util
-
     from bench.errors import InputError
-    from dbc.engines import restore_mf4_engine
+    from dbc.engines import mf4_available
 
-    restore_mf4_engine()
-    if importlib.util.find_spec("asammdf") is None:
+    if not mf4_available():
         raise InputError(f"{where}: .mf4 needs the asammdf package, the optional extra: {MF4_EXTRA}")
 
 
