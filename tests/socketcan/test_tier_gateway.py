@@ -154,6 +154,7 @@ class XRun:
     ref_manifest: dict
     dumps: dict  # "imu" (vcan0), "dut" (vcan1) -> candump log
     ref_log: Path
+    run_log: Path  # the bench's recording on the DUT's side (frames.log)
     kept: bool
     why: str
     attempts: list = field(default_factory=list)  # (speed, kept, why, wall_s)
@@ -210,8 +211,8 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
         if kept or not _worth_slower(res, speed, SPEEDS[-1]):
             break
     x = XRun(speed, res, read_json(root / "ref.json"), read_json(d / "run" / "manifest.json"),
-             read_json(root / "ref" / "manifest.json"), dumps, root / "ref" / "frames.log", kept, why, attempts,
-             scenario)
+             read_json(root / "ref" / "manifest.json"), dumps, root / "ref" / "frames.log", d / "run" / "frames.log",
+             kept, why, attempts, scenario)
     print(f"gateway tier: {x.line()}")
     return x
 
@@ -403,14 +404,35 @@ def test_the_dut_reacts_as_in_process(xrun):
     dut, ref = xrun.res["dut_counters"], xrun.ref["dut_counters"]
     assert {k: dut[k] for k in SAME_COUNTERS} == {k: ref[k] for k in SAME_COUNTERS}
     assert xrun.res["verdict"] == xrun.ref["verdict"], xrun.res["reasons"]
-    # the DUT's alignment states as the bench saw them: the same changes, each published within one
-    # INS cycle plus the DUT's own lateness of the in-process tick that published it (the shim publishes
-    # on its own clock across processes, on every tenth sample in process)
-    slack_s = INS_CYCLE_S + (xrun.res["run"].get("dut_late_max_s") or 0.0) * xrun.speed
     got, want = xrun.res["states"], xrun.ref["states"]
     assert [s["state"] for s in got] == [s["state"] for s in want], (got, want)
+    # ... and when the bus carried each change, from the IMU's first frame: within one INS cycle plus
+    # the DUT's lateness (the shim publishes on its own clock across processes, on every tenth sample
+    # used in process). Not the SampleCounter the records carry: a DUT that stopped using samples
+    # (the freeze) carries the last one used across processes, the next one used in process
+    slack_s = INS_CYCLE_S + (xrun.res["run"].get("dut_late_max_s") or 0.0) * xrun.speed
+    got, want = _bus_changes(xrun.run_log, xrun.speed), _bus_changes(xrun.ref_log, 1.0)
+    assert [c[:2] for c in got] == [c[:2] for c in want], (got, want)
     for a, b in zip(got, want):
-        assert abs(a["t_s"] - b["t_s"]) <= slack_s + 1e-9, (a, b, slack_s)
+        assert abs(a[2] - b[2]) <= slack_s + 1e-9, (a, b, slack_s)
+
+
+def _bus_changes(log: Path, speed: float) -> list[tuple[int, int, float]]:
+    """The DUT's AlignState changes as the bus carried them in a recording: (from, to, t_s), t_s the
+    IMU time of the INS_STATE frame that first said it, counted from the IMU's first sample (its
+    first frame, IMU_GYRO_X, at one period)."""
+    frames = _log(log)
+    first = C.spec("IMU_GYRO_X").frame_id
+    t0 = next(m.timestamp for m in frames if not m.is_error_frame and m.arbitration_id == first) - DT / speed
+    asm = dbc.RecordAssembler(C, ("ins_state",))
+    out, prev = [], None
+    for m in frames:
+        for r in asm.feed_all([m]):
+            st = int(r.signals["AlignState"])
+            if prev is not None and st != prev:
+                out.append((prev, st, (m.timestamp - t0) * speed))
+            prev = st
+    return out
 
 
 def test_each_kinds_reaction_across_processes(xrun):
