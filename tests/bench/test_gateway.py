@@ -118,6 +118,7 @@ BAD = [
     ("bad duration", ["--duration", "-1"], None, "--duration"),
     ("no such fault file", ["--faults", "/nonexistent/faults.toml"], None, "no such file"),
     ("unknown file key", [], "seeds = 3\n", "seeds"),
+    ("--cpu without --realtime", ["--cpu", "0"], None, "--cpu 0 needs --realtime"),
 ]
 
 
