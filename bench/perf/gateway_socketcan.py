@@ -270,4 +270,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from dbc.engines import defer_mf4_engine
+
+    defer_mf4_engine(sys.argv[1:])  # python-can without its MF4 engine: these probes never meet MF4
     sys.exit(main())

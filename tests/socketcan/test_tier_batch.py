@@ -20,6 +20,7 @@ N_FRAMES = 150  # more than two batches of dbc.socketcan_io.BATCH_FRAMES (64)
 
 CHECK = r"""
 import json, sys
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can
 from dbc.socketcan_io import BATCH_FRAMES, batch_receiver, batch_sender
 from bench.run.rx_socketcan import DropCountingReader

@@ -36,7 +36,7 @@ from socketcan_helpers import read_json
 
 pytestmark = pytest.mark.socketcan
 
-PHASE_S = 10.0  # real seconds the DUTs run in phase 1 (1,000 ticks at 100 Hz)
+PHASE_S = 5.0  # real seconds the DUTs run in phase 1: 500 ticks at 100 Hz, the rate to 0.2 % (one tick)
 TICK_SHARE = 0.9  # the issue's bound: at least 90 % of the nominal tick rate (or of the control's)
 IMU_SAMPLE_ID = 0x100  # IMU_GYRO_X in the classic layout: a flood target the kernel filter lets through
 INS_STATE_ID = 0x200
@@ -114,6 +114,7 @@ def _report(phase: str, s: dict) -> str:
 
 
 _WATCH = r"""
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import sys, can, dbc
 ch, want_state, want_bit, fid = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[5])
 chk = dbc.load("classic").checker()

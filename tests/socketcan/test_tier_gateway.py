@@ -404,14 +404,20 @@ def test_the_dut_reacts_as_in_process(xrun):
     dut, ref = xrun.res["dut_counters"], xrun.ref["dut_counters"]
     assert {k: dut[k] for k in SAME_COUNTERS} == {k: ref[k] for k in SAME_COUNTERS}
     assert xrun.res["verdict"] == xrun.ref["verdict"], xrun.res["reasons"]
-    got, want = xrun.res["states"], xrun.ref["states"]
+    # the states up to the sender's restart: after it the DUT's records carry SampleCounter from 1 again,
+    # which the bench's monitor maps to the nearest index of its own time base (bench.run.monitor.k_of),
+    # and what it lists from there depends on when each DUT published (its own clock across processes,
+    # every tenth sample used in process); the restart's reactions are counted above (faults, restarts)
+    got = [s for s in xrun.res["states"] if s["t_s"] < T_RESTART]
+    want = [s for s in xrun.ref["states"] if s["t_s"] < T_RESTART]
     assert [s["state"] for s in got] == [s["state"] for s in want], (got, want)
     # ... and when the bus carried each change, from the IMU's first frame: within one INS cycle plus
     # the DUT's lateness (the shim publishes on its own clock across processes, on every tenth sample
     # used in process). Not the SampleCounter the records carry: a DUT that stopped using samples
     # (the freeze) carries the last one used across processes, the next one used in process
     slack_s = INS_CYCLE_S + (xrun.res["run"].get("dut_late_max_s") or 0.0) * xrun.speed
-    got, want = _bus_changes(xrun.run_log, xrun.speed), _bus_changes(xrun.ref_log, 1.0)
+    got = [c for c in _bus_changes(xrun.run_log, xrun.speed) if c[2] < T_RESTART]
+    want = [c for c in _bus_changes(xrun.ref_log, 1.0) if c[2] < T_RESTART]
     assert [c[:2] for c in got] == [c[:2] for c in want], (got, want)
     for a, b in zip(got, want):
         assert abs(a[2] - b[2]) <= slack_s + 1e-9, (a, b, slack_s)

@@ -45,6 +45,7 @@ def _expected_frames():
 
 
 RECEIVER = r"""
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can, json, sys
 n, out, ch = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 bus = can.Bus(interface="socketcan", channel=ch, fd=True)
@@ -60,6 +61,7 @@ json.dump(got, open(out, "w"))
 """
 
 SENDER = r"""
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can, json, sys
 frames, ch = json.load(open(sys.argv[1])), sys.argv[2]
 bus = can.Bus(interface="socketcan", channel=ch, fd=True)
@@ -125,6 +127,7 @@ def test_candump_log_records_a_cangen_burst(socketcan_session, tmp_path, fd):
 
 
 PROBE_MISSING = r"""
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can, sys
 try:
     can.Bus(interface="socketcan", channel=sys.argv[1])

@@ -244,6 +244,7 @@ def test_a_missing_channel_is_one_line_and_exit_status_2(socketcan_session, tmp_
 
 DROP_READER = r"""
 import json, os, sys, time
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can
 from bench.run.rx_socketcan import DropCountingReader
 ch, go, rcvbuf = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -260,6 +261,7 @@ r.shutdown()
 
 BURST = r"""
 import json, sys
+from dbc.engines import defer_mf4_engine; defer_mf4_engine()  # no MF4 here: python-can without asammdf (3 s in a guest)
 import can
 ch, n = sys.argv[1], int(sys.argv[2])
 bus = can.Bus(interface="socketcan", channel=ch)
