@@ -46,6 +46,10 @@ PROBE_SPEEDS = {"classic": (1.0, 2.0, 4.0, 8.0), "fd": (1.0, 2.0, 4.0, 8.0, 16.0
 # A short probe on a shared host sees less of its load swings than the run after it: the tier runs
 # at half the highest speed kept (never below 1x, the real bench's own pace).
 PROBE_MARGIN = 2.0
+# The tier's paced runs (and so its probe) in real-time mode, as a bench runs them: the emulator and the
+# DUT shim at SCHED_FIFO in the guest (root there), so the guest's one CPU goes to them before the
+# bench's recorder and the peers (candump, cangen, canplayer); each leaves it when its loop ends
+PROBE_EXTRA = ("--realtime",)
 INS_CYCLE_S = 0.1  # the INS messages' cycle time (DBC), IMU seconds
 IMU_RATE_HZ = 100.0  # the paper scenarios' IMU rate
 
@@ -130,7 +134,7 @@ def probe_host(session, scenario: str, layout: str, work_dir: Path, *, kept_at: 
         t1 = time.monotonic()
         try:
             r, res, _ = perf.run_scenario_over(session, scenario, Path(work_dir) / f"x{speed:g}", speed=speed,
-                                               duration_s=PROBE_DURATION_S)
+                                               duration_s=PROBE_DURATION_S, extra=PROBE_EXTRA)
             ok, why = kept_up(res, speed) if r.returncode in (0, 1, 3) else (False, f"exit status {r.returncode}")
         except subprocess.TimeoutExpired as err:
             ok, why = False, f"did not end within {err.timeout:.0f} s"

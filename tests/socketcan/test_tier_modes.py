@@ -29,7 +29,7 @@ import pytest
 
 import dbc
 from bench.pytest_plugin import wrap_pi
-from socketcan_helpers import host_figures, kept_up, read_json
+from socketcan_helpers import PROBE_EXTRA, host_figures, kept_up, read_json
 
 pytestmark = pytest.mark.socketcan
 
@@ -66,8 +66,8 @@ def _scenario(mode: str, where: Path) -> Path:
 def _run_args(scenario: Path, out: Path, *, channel: str | None = None, speed: float = 1.0) -> list[str]:
     args = [sys.executable, "-m", "bench.cli.main", "run", str(scenario), "--duration", repr(DURATION_S),
             "--out", str(out / "run"), "--json", str(out / "result.json"), "--quiet", "--no-plot"]
-    if channel is not None:
-        args += ["-i", "socketcan", "-c", channel, "--speed", repr(speed)]
+    if channel is not None:  # in real-time mode, as the probe was (socketcan_helpers.PROBE_EXTRA)
+        args += ["-i", "socketcan", "-c", channel, "--speed", repr(speed), *PROBE_EXTRA]
     return args
 
 

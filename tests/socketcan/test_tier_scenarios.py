@@ -29,7 +29,7 @@ import pytest
 
 import dbc
 from bench.pytest_plugin import decode_ins_records, wrap_pi
-from socketcan_helpers import TIER_SCENARIOS, host_figures, kept_up, read_json, spawn_receiver
+from socketcan_helpers import PROBE_EXTRA, TIER_SCENARIOS, host_figures, kept_up, read_json, spawn_receiver
 
 pytestmark = pytest.mark.socketcan
 
@@ -51,8 +51,8 @@ def _run_args(layout: str, out: Path, *, channel: str | None = None, speed: floa
               duration_s: float = DURATION_S) -> list[str]:
     args = ["run", SCENARIOS[layout], "--duration", repr(duration_s), "--out", str(out / "run"),
             "--json", str(out / "result.json"), "--quiet", "--no-plot"]
-    if channel is not None:
-        args += ["-i", "socketcan", "-c", channel, "--speed", repr(speed)]
+    if channel is not None:  # in real-time mode, as a bench runs its emulator and DUT (PROBE_EXTRA)
+        args += ["-i", "socketcan", "-c", channel, "--speed", repr(speed), *PROBE_EXTRA]
     return _bench(*args)
 
 
