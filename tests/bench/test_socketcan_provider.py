@@ -346,7 +346,7 @@ def test_the_operator_example_in_the_docs_uses_only_real_fixtures():
     tree = ast.parse(code)
     provided = {"socketcan_session", "socketcan_channel", "run_scenario", "assert_ins", "tmp_path"}
     tests = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("test_")]
-    assert len(tests) == 3
+    assert len(tests) == 2  # the run judged two ways, and candump as an independent peer
     for fn in tests:
         assert {a.arg for a in fn.args.args} <= provided, fn.name
     for name in provided - {"tmp_path"}:
