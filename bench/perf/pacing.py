@@ -153,7 +153,10 @@ def _pct_us(a: np.ndarray, q: float) -> float:
 
 
 def pacing_rows(quick: bool) -> list[dict]:
-    duration, rounds = (2.0, 2) if quick else (20.0, 10)
+    # quick (a smoke test: every row printed, no target judged): 0.5 s per scheduler in one round,
+    # still 49 periods at 100 Hz and 199 at 400 Hz per scheduler, enough for each percentile and
+    # bootstrap interval to be a real figure; the rotating rounds only matter when a target is judged
+    duration, rounds = (0.5, 1) if quick else (20.0, 10)
     rows = []
     for rate in (100, 400):
         code = ("import json\nfrom bench.perf.pacing import pacing_child\n"
@@ -175,8 +178,8 @@ def _rate_rows(rate: int, duration: float, rounds: int, r: dict, quick: bool) ->
     lo, hi = bootstrap_ratio_interval(ours, theirs, 99.0, rng)
     mlo, mhi = bootstrap_ratio_interval(ours, theirs, 100.0, rng)
     base = "python-can send_periodic + modifier_callback, same rate and duration"
-    what = (f"{rate} Hz, {duration:g} s per scheduler in {rounds} rotating rounds "
-            f"({len(ours)} and {len(theirs)} periods)")
+    in_rounds = f"{rounds} rotating rounds" if rounds > 1 else "one round"
+    what = f"{rate} Hz, {duration:g} s per scheduler in {in_rounds} ({len(ours)} and {len(theirs)} periods)"
     cpu_note = (f"CPU: {cpu['ours']:.3f} core (python-can {cpu['theirs']:.3f}, ours without the spin "
                 f"{cpu['ours_no_spin']:.3f}: the {SPIN_MARGIN_US:g} us spin costs {cpu['ours'] - cpu['ours_no_spin']:.3f} core)")
     judged = not quick

@@ -7,6 +7,7 @@ the fast paths written for performance give exactly what their references give:
 - the timeline's column store against the rows put in.
 """
 
+import functools
 import io
 import json
 import math
@@ -138,6 +139,15 @@ def _crc_by_definition(spec: dbc.MessageSpec, data: bytes) -> int:
 ALL_SPECS = [(layout, m) for layout in dbc.LAYOUTS for m in dbc.load(layout).messages]
 
 
+@functools.cache
+def _codec(layout: str) -> tuple:
+    """One encoder and one checker per layout, built once (each generates its code: about 4 and 8 ms,
+    most of a property example's cost when built per example). The tests pass the counter to the
+    encoder and ``reset()`` the checker before each check, so each example sees them as new."""
+    c = dbc.load(layout)
+    return c.encoder(), c.checker()
+
+
 def _raw_values(draw, spec):
     """Raw integers for every payload signal, anywhere in the signal's DBC range."""
     out = {}
@@ -153,7 +163,6 @@ def _raw_values(draw, spec):
     return out
 
 
-@pytest.mark.slow  # 300 examples (about 10 s of CPU)
 @settings(max_examples=300, deadline=None)
 @given(data=st.data(), which=st.integers(0, len(ALL_SPECS) - 1), counter=st.integers(0, 255))
 def test_generated_encoder_and_crc_give_the_reference_bytes(data, which, counter):
@@ -162,7 +171,8 @@ def test_generated_encoder_and_crc_give_the_reference_bytes(data, which, counter
     raw = _raw_values(data.draw, spec)
     values = {s.name: (r if s.is_integer else r * s.scale + s.offset) for s, r in raw.items()}
     counter %= spec.e2e.profile.counter_modulus
-    f = c.encoder().encode(spec.name, values, counter=counter)
+    encoder, checker = _codec(layout)
+    f = encoder.encode(spec.name, values, counter=counter)
     got = bytes(f.data)
     # the reference: cantools packs the same raw values, with the counter and the CRC by definition
     cm = c.db.get_message_by_name(spec.name)
@@ -174,15 +184,15 @@ def test_generated_encoder_and_crc_give_the_reference_bytes(data, which, counter
     ref_sig[spec.e2e.crc_signal] = crc
     assert got == cm.encode(ref_sig, scaling=False, strict=True, padding=False)
     # and back: the generated decoder gives the reference decode (same values, same types)
-    r = c.checker().check(f)
+    checker.reset()  # a receiver that has seen nothing yet
+    r = checker.check(f)
     assert r.status == dbc.Status.INITIAL and r.counter == counter
     from dbc.codec import decode_signals
-    comp = c.checker()._std.get(spec.frame_id) or c.checker()._ext[spec.frame_id]
+    comp = checker._std.get(spec.frame_id) or checker._ext[spec.frame_id]
     ref = decode_signals(comp, int.from_bytes(got, "little"))
     assert r.signals == ref and [type(v) for v in r.signals.values()] == [type(v) for v in ref.values()]
 
 
-@pytest.mark.slow  # 300 examples (about 3 s of CPU)
 @settings(max_examples=300, deadline=None)
 @given(which=st.integers(0, len(ALL_SPECS) - 1), payload=st.binary(min_size=64, max_size=64))
 def test_checker_crc_verdict_is_the_definition_on_any_payload(which, payload):
@@ -193,7 +203,9 @@ def test_checker_crc_verdict_is_the_definition_on_any_payload(which, payload):
     carried = int.from_bytes(data[e.crc_byte:e.crc_byte + n], "little")
     frame = can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.is_extended_id, data=data,
                         is_fd=spec.is_fd)
-    r = dbc.load(layout).checker().check(frame)
+    checker = _codec(layout)[1]
+    checker.reset()  # a receiver that has seen nothing yet
+    r = checker.check(frame)
     good = carried == _crc_by_definition(spec, data)
     assert (r.status != dbc.Status.BAD_CRC) == good
     assert (r.signals is not None) == good
