@@ -12,6 +12,7 @@ define what the generated code must give; :mod:`dbc.codec` uses both.
 from __future__ import annotations
 
 import binascii
+import functools
 import math
 from typing import TYPE_CHECKING, Mapping
 
@@ -53,8 +54,15 @@ def _literal(v) -> str | None:
     return repr(v)
 
 
+@functools.cache
+def _code(src: str, name: str):
+    """The compiled source, once per process: ``compile`` is most of the cost of a new encoder or
+    checker, and a code object is immutable (each ``exec`` makes new functions in its own namespace)."""
+    return compile(src, f"<dbc.codec generated {name}>", "exec")
+
+
 def _compile(src: str, name: str, namespace: dict):
-    exec(compile(src, f"<dbc.codec generated {name}>", "exec"), namespace)  # noqa: S102 - generated from the DBC's numbers
+    exec(_code(src, name), namespace)  # noqa: S102 - generated from the DBC's numbers
     return namespace[name]
 
 

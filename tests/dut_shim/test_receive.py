@@ -408,7 +408,7 @@ def test_error_frames_remote_frames_unknown_ids_are_ignored():
     assert final(shim) == final(ref)
 
 
-@pytest.mark.slow  # 300 examples, two layouts (about 10 s of CPU)
+@pytest.mark.slow  # 300 examples, two layouts (about 2 s of CPU: a shim per example and layout)
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(
     st.sampled_from([0x100, 0x101, 0x105, 0x110, 0x200, 0x213, 0x7FF, 0x0, 0x1FFFFFFF]),
