@@ -44,6 +44,10 @@ def _run(tmp_path: Path, name: str, changes: dict | None = None, **opts):
 
 @pytest.fixture(scope="session")
 def paper_runs(tmp_path_factory):
-    """The paper's case as specified (issue 5's file) and with negligible quantisation (paper-fine)."""
+    """The paper's case as specified (issue 5's file) and with negligible quantisation (paper-fine).
+
+    Only paper-fig6-8 draws its plot (test_plot_written reads that one; a plot is about 0.7 s of a
+    3 s run). The tests that use these runs are one xdist group (test_paper.py), so under
+    ``--dist loadgroup`` one worker makes them, not both."""
     d = tmp_path_factory.mktemp("paper")
-    return {name: run_case(d, name, plot=True) for name in ("paper-fig6-8", "paper-fine", "paper-rise")}
+    return {name: run_case(d, name, plot=name == "paper-fig6-8") for name in ("paper-fig6-8", "paper-fine", "paper-rise")}

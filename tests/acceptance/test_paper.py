@@ -10,7 +10,9 @@ import math
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow  # three whole paper runs with their plots (about 35 s of CPU); check keeps the paper case at 60 s in test_envelope.py
+# three whole paper runs, one with its plot (about 9 s of CPU), shared by every test here: one xdist
+# group, so one worker makes them; check keeps the paper case at 60 s in test_envelope.py
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("paper_runs")]
 
 
 def at(tl, t):
