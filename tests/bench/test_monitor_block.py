@@ -58,9 +58,10 @@ def test_block_monitor_is_the_monitor_over_a_faulted_run(tmp_path, layout):
     res = runner.run(s, runner.RunOptions(out_dir=tmp_path / "r", plot=False, duration_s=FAULTS_END_S)).to_json()
     frames = list(can.LogReader(res["artifacts"]["log"]))
     contract = dbc.load(layout)
-    for blocks in (1, 7, 5000):
-        _same(*_feed(frames, contract, blocks))
-    a, *_ = _feed(frames, contract, 1)
+    fed = {blocks: _feed(frames, contract, blocks) for blocks in (1, 7, 5000)}
+    for blocks in fed:
+        _same(*fed[blocks])
+    a = fed[1][0]  # the frame-by-frame monitor (the same in each feed: it sees one frame at a time)
     # the restart and the frames held back (delay, jitter, reorder) send the SampleCounter backwards
     assert a.counts.imu_restarts >= 1 and a.counts.error_frames > 0 and a.counts.unknown_frames > 0
 
