@@ -1,7 +1,9 @@
 """Run directories are owned, locked and never silently reused (issue 13, items 2 and 3).
 
 - two real `imu-bench run` processes on one --out: the second is refused in one line (exit 2),
-  the first finishes unaffected (its frames alone in its log);
+  the first finishes unaffected (its frames alone in its log); a killed run leaves no stale lock.
+  The other cases call the CLI's main in process (``bench_here``): they are about the directory,
+  not the process boundary;
 - a directory holding a previous run is refused; --force replaces it without leaving a mix of
   the old run's files and the new one's; it never deletes what no run writes;
 - default run directories are unique; artifacts are written whole or not at all.
@@ -30,6 +32,28 @@ SCEN_B = 'name = "other"\n[site]\nlatitude_deg = -20.0\n[alignment]\ninitial = "
 
 def _bench(*args, cwd=None, timeout=120):
     return subprocess.run([IMU_BENCH, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+@pytest.fixture
+def bench_here(capsys, monkeypatch):
+    """``imu-bench ARGS`` in this process: ``bench.cli.main.main``, the function behind the console
+    script, its status and its stdout/stderr as ``_bench`` gives them. For the tests about what a
+    run does to its directory; what only separate processes show (a lock held by another process,
+    a killed run, the console script's own exit status) keeps ``_bench`` and ``Popen``."""
+    from bench.cli import main as cli
+
+    def call(*args, cwd=None):
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        try:
+            rc = cli.main([str(a) for a in args])
+        except SystemExit as e:  # argparse's refusals: its status, its one line
+            rc = e.code
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["imu-bench", *map(str, args)], rc, out, err)
+
+    return call
 
 
 def _digest(d: Path) -> dict:
@@ -120,37 +144,37 @@ def test_a_refused_directory_keeps_nothing_of_the_claim(tmp_path):
     assert sorted(os.listdir(mine)) == [rundir.LOCK_NAME, "notes.txt"]
 
 
-def test_a_previous_run_is_refused_and_left_as_it_was(tmp_path, scenarios):
+def test_a_previous_run_is_refused_and_left_as_it_was(tmp_path, scenarios, bench_here):
     a, b = scenarios
     out = tmp_path / "D"
-    assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
+    assert bench_here("run", b, "--out", out, "-q", "--no-plot").returncode == 0
     before = _digest(out)
-    p = _bench("run", a, "--out", out, "-q", "--no-plot")
+    p = bench_here("run", a, "--out", out, "-q", "--no-plot")
     assert p.returncode == 2
     line = _one_line(p.stderr)
     assert "holds a previous run" in line and "--force" in line
     assert _digest(out) == before
 
 
-def test_a_directory_with_other_files_is_refused_even_with_force(tmp_path, scenarios):
+def test_a_directory_with_other_files_is_refused_even_with_force(tmp_path, scenarios, bench_here):
     _, b = scenarios
     out = tmp_path / "D"
     (out / "sub").mkdir(parents=True)
     (out / "notes.txt").write_text("mine\n")
-    p = _bench("run", b, "--out", out, "-q", "--no-plot")
+    p = bench_here("run", b, "--out", out, "-q", "--no-plot")
     assert p.returncode == 2 and "is not empty" in _one_line(p.stderr)
-    p = _bench("run", b, "--out", out, "-q", "--no-plot", "--force")
+    p = bench_here("run", b, "--out", out, "-q", "--no-plot", "--force")
     assert p.returncode == 2 and "--force replaces a previous run only" in _one_line(p.stderr)
     assert (out / "notes.txt").read_text() == "mine\n" and (out / "sub").is_dir()
 
 
-@pytest.mark.slow  # several whole runs
-def test_force_replaces_a_previous_run_without_a_mix(tmp_path, scenarios):
+@pytest.mark.slow  # two whole runs, one with its plot (about 1.5 s in process)
+def test_force_replaces_a_previous_run_without_a_mix(tmp_path, scenarios, bench_here):
     a, b = scenarios
     out = tmp_path / "D"
-    assert _bench("run", b, "--out", out, "-q").returncode == 0  # frames.log and plot.png
+    assert bench_here("run", b, "--out", out, "-q").returncode == 0  # frames.log and plot.png
     assert (out / "frames.log").is_file() and (out / "plot.png").is_file()
-    p = _bench("run", b, "--out", out, "-q", "--force", "--log-format", ".asc", "--no-plot")
+    p = bench_here("run", b, "--out", out, "-q", "--force", "--log-format", ".asc", "--no-plot")
     assert p.returncode == 0, p.stdout + p.stderr
     # only the new run's files: no frames.log beside frames.asc, no plot of the old run
     names = {n for n in os.listdir(out)}
@@ -180,11 +204,10 @@ def test_default_run_directories_are_unique_and_made_here(tmp_path):
     assert all(p.name.startswith("x-") for p in made)
 
 
-@pytest.mark.slow  # whole runs through the CLI
-def test_default_run_directory_through_the_cli(tmp_path, scenarios):
+def test_default_run_directory_through_the_cli(tmp_path, scenarios, bench_here):
     _, b = scenarios
     for _ in range(2):
-        assert _bench("run", b, "-q", "--no-plot", cwd=tmp_path).returncode == 0
+        assert bench_here("run", b, "-q", "--no-plot", cwd=tmp_path).returncode == 0
     dirs = sorted((tmp_path / "runs").iterdir())
     assert len(dirs) == 2 and all((d / "manifest.json").is_file() for d in dirs)
 
@@ -206,21 +229,20 @@ def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path):
     assert target.read_text() == "new\n" and os.listdir(tmp_path) == ["result.json"]
 
 
-@pytest.mark.slow  # two runs through the CLI
-def test_a_run_refused_before_its_first_frame_leaves_nothing_to_force_away(tmp_path, scenarios):
+def test_a_run_refused_before_its_first_frame_leaves_nothing_to_force_away(tmp_path, scenarios, bench_here):
     _, b = scenarios
     bad = tmp_path / "bad.toml"
     # the fault table is checked by the runner once the manifest exists (it records the faults)
     bad.write_text(SCEN_B + '[[faults]]\nkind = "dorp"\nstart_s = 1.0\n')
     out = tmp_path / "D"
-    p = _bench("run", bad, "--out", out, "-q", "--no-plot")
+    p = bench_here("run", bad, "--out", out, "-q", "--no-plot")
     assert p.returncode == 2 and "dorp" in _one_line(p.stderr)
     assert not out.exists()
     kept = tmp_path / "E"
     kept.mkdir()  # an empty directory given by the user stays, with no run in it (the lock file is no run)
-    assert _bench("run", bad, "--out", kept, "-q", "--no-plot").returncode == 2
+    assert bench_here("run", bad, "--out", kept, "-q", "--no-plot").returncode == 2
     assert kept.is_dir() and set(os.listdir(kept)) <= {".lock"}
-    assert _bench("run", b, "--out", out, "-q", "--no-plot").returncode == 0
+    assert bench_here("run", b, "--out", out, "-q", "--no-plot").returncode == 0
 
 
 @pytest.mark.slow  # a run killed, then another
