@@ -1,4 +1,5 @@
-"""`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar."""
+"""`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar
+(the file-system refusals: one through the console script, the others through its main in process)."""
 
 import fcntl
 import json
@@ -12,6 +13,8 @@ from pathlib import Path
 
 import can
 import pytest
+
+from tests.bench.cli_in_process import bench_in_process
 
 BIN = Path(sys.executable).parent
 IMU_BENCH = str(BIN / "imu-bench")
@@ -128,7 +131,7 @@ def _one_line_2(p):
 
 @pytest.mark.parametrize("case", ["out-is-a-file", "out-under-a-file", "out-in-proc", "json-is-a-directory",
                                   "json-in-proc", "json-under-a-file"])
-def test_file_system_problems_are_refused_before_the_run(tmp_path, case):
+def test_file_system_problems_are_refused_before_the_run(tmp_path, case, capsys):
     scen = tmp_path / "s.toml"
     scen.write_text(SHORT)
     afile = tmp_path / "afile"
@@ -139,8 +142,14 @@ def test_file_system_problems_are_refused_before_the_run(tmp_path, case):
             "json-is-a-directory": ["--out", out, "--json", tmp_path],
             "json-in-proc": ["--out", out, "--json", "/proc/imu-bench-test.json"],
             "json-under-a-file": ["--out", out, "--json", afile / "r.json"]}[case]
-    p = subprocess.run([IMU_BENCH, "run", str(scen), "--no-plot", "-q", *map(str, args)],
-                       capture_output=True, text=True, timeout=120)
+    argv = ["run", str(scen), "--no-plot", "-q", *map(str, args)]
+    # one case through the console script (its exit status, its stderr), the others through its
+    # main in this process (tests/bench/cli_in_process.py): what is refused, and that it is refused
+    # before a run starts, is the same function's work either way
+    if case == "out-is-a-file":
+        p = subprocess.run([IMU_BENCH, *argv], capture_output=True, text=True, timeout=120)
+    else:
+        p = bench_in_process(capsys, *argv)
     line = _one_line_2(p)
     assert ("--out" if case.startswith("out") else "--json") in line
     assert not out.exists()  # refused up front: no run was started

@@ -9,6 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_report_junit import validate  # noqa: E402
+from tests.bench.cli_in_process import bench_in_process  # noqa: E402
 
 IMU_BENCH = str(Path(sys.executable).parent / "imu-bench")
 SHORT = '[site]\nlatitude_deg = 36.37\n[alignment]\ninitial = "given"\nfine_s = 3.0\n'
@@ -17,6 +18,11 @@ FAULTED = SHORT + '[[faults]]\nkind = "drop"\nstart_s = 1.0\nduration_s = 0.5\n'
 
 def _run(*args, timeout=180):
     return subprocess.run([IMU_BENCH, "run", *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+# one refusal through the console script itself (its exit status and stderr); the others call its
+# main in process (tests/bench/cli_in_process.py): they are about which path is refused and when
+IN_A_PROCESS = "report-in-proc"
 
 
 def _one_line_2(p):
@@ -41,7 +47,7 @@ def test_a_faulted_run_writes_both(tmp_path):
 
 @pytest.mark.parametrize("case", ["report-in-proc", "junit-is-a-directory", "junit-under-a-file",
                                   "report-is-the-scenario", "junit-is-the-json", "report-is-a-run-file"])
-def test_bad_paths_are_refused_before_the_run(tmp_path, case):
+def test_bad_paths_are_refused_before_the_run(tmp_path, case, capsys):
     scen = tmp_path / "s.toml"
     scen.write_text(SHORT)
     afile = tmp_path / "afile"
@@ -53,7 +59,8 @@ def test_bad_paths_are_refused_before_the_run(tmp_path, case):
             "report-is-the-scenario": ["--report", scen],
             "junit-is-the-json": ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.json"],
             "report-is-a-run-file": ["--report", out / "result.json"]}[case]
-    p = _run(scen, "--no-plot", "-q", "--out", out, *args, timeout=120)
+    argv = [scen, "--no-plot", "-q", "--out", out, *args]
+    p = _run(*argv, timeout=120) if case == IN_A_PROCESS else bench_in_process(capsys, "run", *argv)
     line = _one_line_2(p)
     assert ("--report" if "report" in case else "--junit") in line, line
     assert not out.exists() and scen.read_text() == SHORT

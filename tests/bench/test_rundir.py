@@ -23,6 +23,7 @@ import pytest
 from bench.store import rundir
 from bench.run import runner
 from bench.errors import InputError
+from tests.bench.cli_in_process import bench_in_process
 
 IMU_BENCH = str(Path(sys.executable).parent / "imu-bench")
 # 60 s of IMU time in process: a few seconds of wall time, long enough for a second run to try
@@ -36,22 +37,14 @@ def _bench(*args, cwd=None, timeout=120):
 
 @pytest.fixture
 def bench_here(capsys, monkeypatch):
-    """``imu-bench ARGS`` in this process: ``bench.cli.main.main``, the function behind the console
-    script, its status and its stdout/stderr as ``_bench`` gives them. For the tests about what a
-    run does to its directory; what only separate processes show (a lock held by another process,
-    a killed run, the console script's own exit status) keeps ``_bench`` and ``Popen``."""
-    from bench.cli import main as cli
+    """``_bench`` in this process (tests/bench/cli_in_process.py), for the tests about what a run
+    does to its directory; what only separate processes show (a lock held by another process, a
+    killed run) keeps ``_bench`` and ``Popen``."""
 
     def call(*args, cwd=None):
         if cwd is not None:
             monkeypatch.chdir(cwd)
-        capsys.readouterr()
-        try:
-            rc = cli.main([str(a) for a in args])
-        except SystemExit as e:  # argparse's refusals: its status, its one line
-            rc = e.code
-        out, err = capsys.readouterr()
-        return subprocess.CompletedProcess(["imu-bench", *map(str, args)], rc, out, err)
+        return bench_in_process(capsys, *args)
 
     return call
 
