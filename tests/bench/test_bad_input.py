@@ -5,7 +5,9 @@ fault table), DBC files (missing, malformed, missing E2E attributes), logs (miss
 garbage lines named by number, not a log), command-line values, interfaces and channels that do
 not exist (``-i nosuch``; ``-i socketcan -c vcan9``, which this kernel refuses with "Address
 family not supported", elsewhere "no such device"), and the emulator's and the DUT shim's own
-configuration files. The processes run concurrently (each takes a fraction of a second).
+configuration files. The processes run concurrently (each takes a fraction of a second); the
+imu-bench cases that only check an input (not a bus, not a program of their own) call the same
+main in process, with the same assertions (``IN_A_PROCESS`` says which run as processes).
 """
 
 import json
@@ -20,6 +22,7 @@ import pytest
 import dbc
 from bench.run import wiring
 from bench.scenario import load_scenario
+from tests.bench.cli_in_process import bench_in_process
 
 BIN = Path(sys.executable).parent
 MINIMAL = '[site]\nlatitude_deg = 36.37\n[alignment]\ninitial = "given"\nfine_s = 2.0\n'
@@ -155,19 +158,39 @@ def _cases(f: dict, d: Path) -> dict:
     }
 
 
+# The cases run as real processes: every one that opens (or names) a bus, every case of the
+# emulator's and the DUT shim's programs, and one of each input class of imu-bench (a scenario
+# file, a DBC, a log), with the replay onto its source (test_the_source_survives_a_replay_onto_itself):
+# the console scripts' own exit status and stderr, for each program and command. The other
+# imu-bench cases are pure input checks; they call the same main in process (in_process below).
+IN_A_PROCESS = {"scenario unknown key", "dbc malformed", "log garbage line", "replay onto its source",
+                "replay no such interface", "replay no such channel", "run no such interface",
+                "record no such channel", "run -i virtual -c shared"}
+
+
+def _in_a_process(name: str, argv: list[str]) -> bool:
+    return name in IN_A_PROCESS or Path(argv[0]).name != "imu-bench"
+
+
 @pytest.fixture(scope="module")
-def outcomes(tmp_path_factory):
+def bad_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
-    cases = _cases(_files(d), d)
+    return d, _cases(_files(d), d)
+
+
+@pytest.fixture(scope="module")
+def outcomes(bad_dir):
+    d, cases = bad_dir
 
     def run(item):
         name, (argv, _) = item
         p = subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=d)
         return name, p
 
+    procs = {name: case for name, case in cases.items() if _in_a_process(name, case[0])}
     with ThreadPoolExecutor(max_workers=4) as pool:
-        results = dict(pool.map(run, cases.items()))
-    return {name: (results[name], expect) for name, (_argv, expect) in cases.items()}
+        results = dict(pool.map(run, procs.items()))
+    return {name: (results[name], expect) for name, (_argv, expect) in procs.items()}
 
 
 class _AnyName(dict):
@@ -175,7 +198,10 @@ class _AnyName(dict):
         return key
 
 
-CASE_NAMES = list(_cases(_AnyName(), Path(".")))  # the names only; the files are written by the fixture
+_NAMES_AND_ARGV = {name: argv for name, (argv, _e) in _cases(_AnyName(), Path(".")).items()}
+CASE_NAMES = list(_NAMES_AND_ARGV)  # the names only; the files are written by the fixture
+PROCESS_CASES = [n for n in CASE_NAMES if _in_a_process(n, _NAMES_AND_ARGV[n])]
+IN_PROCESS_CASES = [n for n in CASE_NAMES if n not in PROCESS_CASES]
 
 # Cases known to fail (strict xfail markers). The fault tables, once checked only when the run
 # built its faults after opening its buses, are now validated when the scenario loads
@@ -183,16 +209,31 @@ CASE_NAMES = list(_cases(_AnyName(), Path(".")))  # the names only; the files ar
 KNOWN: dict = {}
 
 
-@pytest.mark.slow  # 40 processes (about 15 s of CPU); check has the in-process matrix (test_bad_input_matrix.py)
-@pytest.mark.parametrize("name", [pytest.param(n, marks=KNOWN[n]) if n in KNOWN else n for n in CASE_NAMES])
-def test_one_line_exit_2_no_traceback(outcomes, name):
-    p, expect = outcomes[name]
+def _check_one_line_exit_2(p, expect):
     err = p.stderr.strip()
     assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
     assert "Traceback" not in p.stderr + p.stdout
     assert len(err.splitlines()) == 1, err
     expected = expect if isinstance(expect, tuple) else (expect,)
     assert any(e in err for e in expected), err
+
+
+def _params(names):
+    return [pytest.param(n, marks=KNOWN[n]) if n in KNOWN else n for n in names]
+
+
+@pytest.mark.slow  # 19 processes (about 6 s of CPU); check has the in-process matrix (test_bad_input_matrix.py)
+@pytest.mark.parametrize("name", _params(PROCESS_CASES))
+def test_one_line_exit_2_no_traceback(outcomes, name):
+    _check_one_line_exit_2(*outcomes[name])
+
+
+@pytest.mark.parametrize("name", _params(IN_PROCESS_CASES))
+def test_one_line_exit_2_no_traceback_in_process(bad_dir, name, capsys, monkeypatch):
+    d, cases = bad_dir
+    argv, expect = cases[name]
+    monkeypatch.chdir(d)  # as the processes run: a default run directory (runs/...) is made here
+    _check_one_line_exit_2(bench_in_process(capsys, *argv[1:]), expect)
 
 
 @pytest.mark.slow  # the processes of the fixture above; check: the in-process variant below
