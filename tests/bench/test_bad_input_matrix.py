@@ -5,8 +5,8 @@ in a private working directory and asserts: exit status 2, exactly one line on s
 names the setting and the bad value (the needles), and no exception escaped (an escaped exception
 is what a console user sees as a traceback). argparse's own refusals leave through SystemExit(2),
 which the console script turns into status 2 without a traceback. The processes-level view (the
-console entry points themselves) is tests/bench/test_bad_input.py; the two sets do not repeat
-each other. ``test_figures`` reports the number of cases tried and tracebacks seen.
+console entry points themselves, and those of its imu-bench cases that only check an input, in
+process) is tests/bench/test_bad_input.py; the two sets do not repeat each other. ``test_figures`` reports the number of cases tried and tracebacks seen.
 
 Classes: scenario files (rate rule, name as a path, nesting, non-finite values, fault
 parameters against the DBC, the run window, size bounds, types and ranges), command-line values
