@@ -78,25 +78,32 @@ def simulate_dut(s, t_out_s):
 
 def rk4_loop(*, k, k_b, G, Os, t_f, z0, B, D, t_out_s, h_s):
     """RK4 of the complex loop z' = -k_b u + i Os z + D(t), u' = G z - k u + B(t) from z(t_f) = z0,
-    u = 0, step h_s; B, D callables of t (complex). Returns (z, w_E, w_N) at t_out_s (on the grid)."""
-    def f(t, y):
-        z, u = y
-        return np.array([-k_b * u + 1j * Os * z + D(t), G * z - k * u + B(t)])
+    u = 0, step h_s; B, D callables of t (complex). Returns (z, w_E, w_N) at t_out_s (on the grid).
 
-    y = np.array([complex(z0), 0j])
+    The state is two Python complex numbers, not a numpy array: the same double-precision
+    arithmetic step for step, without numpy's per-call overhead on a 2-vector (about 8 times faster
+    over the 1e4-1e5 steps a check takes)."""
+    iOs = 1j * Os
+
+    def f(t, z, u):
+        return -k_b * u + iOs * z + D(t), G * z - k * u + B(t)
+
+    z, u = complex(z0), 0j
     t = t_f
+    h2, h6 = h_s / 2, h_s / 6
     outs = sorted(np.atleast_1d(t_out_s))
     res = []
     for to in outs:
         n = int(round((to - t) / h_s))
         for _ in range(n):
-            k1 = f(t, y)
-            k2 = f(t + h_s / 2, y + h_s / 2 * k1)
-            k3 = f(t + h_s / 2, y + h_s / 2 * k2)
-            k4 = f(t + h_s, y + h_s * k3)
-            y = y + h_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            a1, b1 = f(t, z, u)
+            a2, b2 = f(t + h2, z + h2 * a1, u + h2 * b1)
+            a3, b3 = f(t + h2, z + h2 * a2, u + h2 * b2)
+            a4, b4 = f(t + h_s, z + h_s * a3, u + h_s * b3)
+            z = z + h6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            u = u + h6 * (b1 + 2 * b2 + 2 * b3 + b4)
             t = t + h_s
-        c = -k_b * y[1]
-        res.append((y[0], c.real, -c.imag))
+        c = -k_b * u
+        res.append((z, c.real, -c.imag))
     z, we, wn = (np.array(v) for v in zip(*res))
     return z, we, wn

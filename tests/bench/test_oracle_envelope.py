@@ -48,7 +48,7 @@ def _rk4_paper_like(s, t_out, h_s):
 # ------------------------------------------------------------------ overdamped loops (item 2)
 
 
-@pytest.mark.parametrize("zeta", [1.01, pytest.param(1.05, marks=pytest.mark.slow), pytest.param(1.1, marks=pytest.mark.slow), 1.2])
+@pytest.mark.parametrize("zeta", [1.01, 1.05, 1.1, 1.2])  # each well under a second (the RK4: tests/bench/dut_reference.py)
 def test_overdamped_loop_is_finite_and_matches_an_rk4_integration(zeta):
     # issue 12 item 2: at 2 Hz the old e^(-sigma s) cosh(beta s) overflowed to 0 x inf and NaN began
     # at 398, 176, 123, 85 s for these dampings: run to 500 s so every one of them is crossed
@@ -178,7 +178,7 @@ RK4_CELLS = [(0.3, 0.002, 85.0), (3.0, 0.002, -60.0), (0.3, 10.0, LAT_LIMIT), (3
              (1.0, 2.0, -85.0), (1.5, 0.1, 60.0), (2.0, 0.1, 0.0)]
 
 
-@pytest.mark.parametrize("zeta,f_c,lat", [pytest.param(*c, marks=pytest.mark.slow) if c == (3.0, 10.0, 36.0) else c for c in RK4_CELLS])
+@pytest.mark.parametrize("zeta,f_c,lat", RK4_CELLS)  # the costliest (3.0, 10.0, 36.0): 2e4 RK4 steps, 0.3 s
 def test_envelope_corners_match_rk4(zeta, f_c, lat):
     s = _grid_scenario(zeta, f_c, lat)
     c, _, _ = _loop_of(s)
