@@ -14,6 +14,7 @@ import threading
 import time
 
 import can
+import pytest
 
 import dbc
 from dut_shim import AlignState, StreamState, AlignmentConfig, Shim, ShimConfig, run_on_bus
@@ -95,6 +96,7 @@ def test_budget_is_derived_from_the_traffic_of_one_tick():
     assert receive_budget(shim()) == 17
 
 
+@pytest.mark.slow  # 2.7 s on the real clock: a 2 s flooded loop, a 0.5 s quiet baseline, the host probes
 def test_a_flood_on_the_imu_ids_keeps_the_tick_honours_the_duration_and_faults():
     host = probe_host()
     base_hz = measure_idle_tick_rate(0.5)
@@ -161,6 +163,7 @@ class BurstBus(EndlessBus):
         return None, True
 
 
+@pytest.mark.slow  # two 1 s loops on the real clock; check keeps the flood during an alignment and the stop event
 def test_a_burst_within_the_bucket_is_no_overload_a_longer_one_is():
     # The bucket holds max_invalid_s / dt = 50 budgets (850 frames): a backlog of 40 samples' frames
     # (240, a sender held up for 0.4 s) is read at once, no overload; 5,000 frames at once are more
