@@ -15,6 +15,7 @@ against a deliberately bad input so that none of them passes vacuously.
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -73,9 +74,17 @@ def imports_of(source: str, this_module: str, modules: set[str]) -> set[str]:
 
 
 def graph(root: Path = ROOT, packages=OURS) -> dict[str, set[str]]:
+    """Each module's imports of ours. Parsed once per (root, packages) in a test process: the tree
+    does not change while the suite runs, and five tests ask for the same graph (a second each);
+    every caller gets its own copy of the sets."""
+    return {m: set(t) for m, t in _graph(root, tuple(packages)).items()}
+
+
+@functools.cache
+def _graph(root: Path, packages: tuple[str, ...]) -> dict[str, frozenset[str]]:
     files = {module_name(p, root): p for pkg in packages for p in sorted((root / pkg).rglob("*.py"))}
     modules = set(files)
-    return {m: imports_of(p.read_text(), m, modules) for m, p in files.items()}
+    return {m: frozenset(imports_of(p.read_text(), m, modules)) for m, p in files.items()}
 
 
 def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
