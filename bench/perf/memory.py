@@ -84,7 +84,8 @@ def _span(t_s: float) -> str:
 
 def memory_rows(quick: bool) -> list[dict]:
     rate = 400
-    minutes, early_s = (1.0, 10.0) if quick else (60.0, 600.0)
+    # quick (no target judged): 30 s of IMU time, the first mark at 10 s, the second at the end
+    minutes, early_s = (0.5, 10.0) if quick else (60.0, 600.0)
     marks = sorted({early_s, *[m * 60.0 for m in range(10, int(minutes) + 1, 10)], minutes * 60.0})
     code = ("import json, sys\nfrom bench.perf.memory import memory_child\n"
             f"print(json.dumps(memory_child({rate}, {minutes!r}, {marks!r})))\n")

@@ -105,7 +105,9 @@ def end_to_end_rows(quick: bool) -> list[dict]:
     from bench.scenario import load_scenario, override
 
     combos = [(100, "classic")] if quick else [(100, "classic"), (400, "classic"), (100, "fd"), (400, "fd")]
-    duration = 20.0 if quick else None  # None: the paper's 300 s
+    # None: the paper's 300 s; quick (no target judged): 10 s, 1,000 samples and about 7,000 frames at
+    # 100 Hz, each of the four runs still a real rate over the whole loop and its fixed costs
+    duration = 10.0 if quick else None
     rows = []
     for rate, layout in combos:
         s = override(load_scenario("paper-fig6-8"), {"imu.rate_hz": rate, "imu.layout": layout})
