@@ -199,15 +199,20 @@ def test_record_refuses_to_overwrite_an_existing_log(tmp_path):
     assert out.read_text() == "(0.000000) vcan0 123#00 R\n"
 
 
-@pytest.mark.parametrize("fmt", [".blf"] + [pytest.param(x, marks=pytest.mark.slow) for x in (".asc", ".csv", ".trc", ".mf4")])  # a run each
-def test_every_log_format_records_every_frame(tmp_path, fmt):
+@pytest.mark.parametrize("fmt", [".blf", ".asc", ".csv", ".trc", ".mf4"])  # a 3 s run each
+def test_every_log_format_records_every_frame(tmp_path, fmt, capsys):
     # .blf numbers channels in 16 bits: the in-process bus's long unique name used to crash its
-    # writer (struct.error); every frame must be in the log, read back by python-can's own reader
+    # writer (struct.error); every frame must be in the log, read back by python-can's own reader.
+    # .blf through the console script; the others through its main in this process (the recorder
+    # and python-can's writers are the same either way)
     scen = tmp_path / "s.toml"
     scen.write_text(SHORT)
     out = tmp_path / "run"
-    p = subprocess.run([IMU_BENCH, "run", str(scen), "--out", str(out), "--no-plot", "-q", "--log-format", fmt],
-                       capture_output=True, text=True, timeout=120)
+    argv = ["run", str(scen), "--out", str(out), "--no-plot", "-q", "--log-format", fmt]
+    if fmt == ".blf":
+        p = subprocess.run([IMU_BENCH, *argv], capture_output=True, text=True, timeout=120)
+    else:
+        p = bench_in_process(capsys, *argv)
     assert p.returncode in (0, 1, 3) and "Traceback" not in p.stderr, p.stderr
     result = json.loads((out / "result.json").read_text())
     assert sum(1 for _ in can.LogReader(str(out / f"frames{fmt}"))) == result["frames"]["recorded"] > 0
