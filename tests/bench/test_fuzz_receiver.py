@@ -9,6 +9,7 @@ the garbage, a valid IMU stream from the emulator must still bring the shim to A
 attitude within the oracle's tolerance of its prediction.
 """
 
+import functools
 import math
 
 import can
@@ -143,16 +144,23 @@ def _check(layout, garbage):
     # ALIGNED means the alignment started at least fine_s before the end: judge it as an alignment
     # started that late (the shortest averaging time, the widest tolerance; no warm-up, so the
     # prediction does not depend on when it started)
-    t_end = len(per_sample) * dt
-    late = override(scen, {"alignment.start_s": t_end - FINE_S})
-    pred = oracle.predict(late, [t_end])
-    tol = oracle.tolerance(late, [t_end])
+    pred, tol = _judged_late(layout)
     roll, pitch, heading = shim.attitude()
     err = {"roll": roll, "pitch": pitch, "heading": (heading + math.pi) % (2 * math.pi) - math.pi}
     for axis, e in err.items():
         p = float(np.atleast_1d(getattr(pred, f"{axis}_err_rad"))[0])
         bound = float(np.atleast_1d(getattr(tol, f"{axis}_rad"))[0])
         assert abs(e - p) <= bound, (axis, e, p, bound)
+
+
+@functools.cache
+def _judged_late(layout):
+    """The oracle's prediction and tolerance at the valid stream's end for an alignment started
+    FINE_S before it: the same scenario and time for every example of a layout, so computed once."""
+    scen, _contract, per_sample = STREAMS[layout]
+    t_end = len(per_sample) * (1.0 / wiring.shim_config(scen).rate_hz)
+    late = override(scen, {"alignment.start_s": t_end - FINE_S})
+    return oracle.predict(late, [t_end]), oracle.tolerance(late, [t_end])
 
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], derandomize=True)
@@ -163,7 +171,7 @@ def test_the_valid_stream_alone_aligns():
     _check("fd", [])
 
 
-@pytest.mark.slow  # 60 examples of whole alignments (about 5 s of CPU)
+@pytest.mark.slow  # 60 examples of whole alignments (about 2 s of CPU)
 @settings(max_examples=60, **SETTINGS)
 @given(garbage=frames(dbc.load("classic")))
 def test_garbage_then_valid_stream_classic(garbage):
