@@ -1,7 +1,5 @@
 """DBC lint: every shipped DBC loads strictly, declares E2E, cycle times, comments; real peers read it."""
 
-import shutil
-import subprocess
 import sys
 
 import cantools
@@ -41,12 +39,17 @@ def test_layouts_carry_the_same_signal_names():
         assert set(a.stream_signals(stream)) == set(b.stream_signals(stream)), stream
 
 
-@pytest.mark.parametrize("layout", [x if x == "classic" else pytest.param(x, marks=pytest.mark.slow) for x in dbc.LAYOUTS])
-def test_cantools_dump_reads_every_dbc(layout):
-    exe = shutil.which("cantools") or str(__import__("pathlib").Path(sys.executable).with_name("cantools"))
-    out = subprocess.run([exe, "dump", str(dbc.dbc_path(layout))], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert "IMU_STATUS" in out.stdout
+@pytest.mark.parametrize("layout", dbc.LAYOUTS)
+def test_cantools_dump_reads_every_dbc(layout, monkeypatch, capsys):
+    # `cantools dump FILE` through cantools' own command line (cantools._main, what its console
+    # script calls), in this process: a process of its own would spend a second importing what this
+    # one has imported already
+    monkeypatch.setattr(sys, "argv", ["cantools", "dump", str(dbc.dbc_path(layout))])
+    try:
+        cantools._main()
+    except SystemExit as e:  # its errors leave through sys.exit
+        pytest.fail(f"cantools dump exited with {e.code!r}: {capsys.readouterr().err}")
+    assert "IMU_STATUS" in capsys.readouterr().out
 
 
 def test_missing_file(tmp_path):
