@@ -25,6 +25,9 @@ from bench.scenario import load_scenario
 from tests.bench.cli_in_process import bench_in_process
 
 BIN = Path(sys.executable).parent
+# one xdist group: under --dist loadgroup (make test) one worker makes the module's shared
+# fixture (a whole run through the CLI, or the processes of the bad inputs), not both
+pytestmark = pytest.mark.xdist_group("test_bad_input")
 MINIMAL = '[site]\nlatitude_deg = 36.37\n[alignment]\ninitial = "given"\nfine_s = 2.0\n'
 NO_SUCH_CHANNEL = ("Address family not supported", "no such device", "No such device")
 

@@ -18,6 +18,9 @@ from tests.bench.cli_in_process import bench_in_process
 
 BIN = Path(sys.executable).parent
 IMU_BENCH = str(BIN / "imu-bench")
+# one xdist group: under --dist loadgroup (make test) one worker makes the module's shared
+# fixture (a whole run through the CLI, or the processes of the bad inputs), not both
+pytestmark = pytest.mark.xdist_group("test_cli_run")
 
 RESULT_KEYS = {"scenario", "verdict", "t_end_s", "alignment_state", "truth", "estimate", "error", "predicted",
                "tolerance", "frames", "artifacts"}
