@@ -5,6 +5,7 @@ import fcntl
 import json
 import os
 import pty
+import signal
 import struct
 import termios
 import subprocess
@@ -89,7 +90,7 @@ def test_no_progress_bar_without_a_tty(paper_run):
     assert "sample/s" not in p.stderr and "\r" not in p.stderr and "it/s" not in p.stderr
 
 
-@pytest.mark.slow  # the whole paper run on a pseudo-terminal
+@pytest.mark.slow  # the paper run on a pseudo-terminal, until its bar shows (after tqdm's 2 s delay)
 def test_progress_bar_on_a_tty(tmp_path):
     # a pseudo-terminal as stdout/stderr: tqdm shows up once the run lasts longer than its 2 s delay
     pid, fd = pty.fork()
@@ -98,6 +99,7 @@ def test_progress_bar_on_a_tty(tmp_path):
         fcntl.ioctl(1, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
         os.execv(IMU_BENCH, [IMU_BENCH, "run", "paper-fig6-8", "--out", str(tmp_path / "r"), "--no-plot"])
     chunks = []
+    stopped = False
     while True:
         try:
             data = os.read(fd, 4096)
@@ -106,6 +108,10 @@ def test_progress_bar_on_a_tty(tmp_path):
         if not data:
             break
         chunks.append(data)
+        text = b"".join(chunks).decode(errors="replace")
+        if not stopped and "sample" in text and "%" in text:  # the bar is up: the rest of the run proves nothing more
+            os.kill(pid, signal.SIGTERM)  # the run stops at its next step (tests/bench/test_interrupt.py)
+            stopped = True
     os.waitpid(pid, 0)
     text = b"".join(chunks).decode(errors="replace")
     assert "sample" in text and "%" in text, text[-2000:]
