@@ -1,9 +1,11 @@
-"""`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar."""
+"""`imu-bench run` through the real console entry point: artifacts, fields, the log, the progress bar
+(the file-system refusals: one through the console script, the others through its main in process)."""
 
 import fcntl
 import json
 import os
 import pty
+import signal
 import struct
 import termios
 import subprocess
@@ -13,8 +15,13 @@ from pathlib import Path
 import can
 import pytest
 
+from tests.bench.cli_in_process import bench_in_process
+
 BIN = Path(sys.executable).parent
 IMU_BENCH = str(BIN / "imu-bench")
+# one xdist group: under --dist loadgroup (make test) one worker makes the module's shared
+# fixture (a whole run through the CLI, or the processes of the bad inputs), not both
+pytestmark = pytest.mark.xdist_group("test_cli_run")
 
 RESULT_KEYS = {"scenario", "verdict", "t_end_s", "alignment_state", "truth", "estimate", "error", "predicted",
                "tolerance", "frames", "artifacts"}
@@ -83,7 +90,7 @@ def test_no_progress_bar_without_a_tty(paper_run):
     assert "sample/s" not in p.stderr and "\r" not in p.stderr and "it/s" not in p.stderr
 
 
-@pytest.mark.slow  # the whole paper run on a pseudo-terminal
+@pytest.mark.slow  # the paper run on a pseudo-terminal, until its bar shows (after tqdm's 2 s delay)
 def test_progress_bar_on_a_tty(tmp_path):
     # a pseudo-terminal as stdout/stderr: tqdm shows up once the run lasts longer than its 2 s delay
     pid, fd = pty.fork()
@@ -92,6 +99,7 @@ def test_progress_bar_on_a_tty(tmp_path):
         fcntl.ioctl(1, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
         os.execv(IMU_BENCH, [IMU_BENCH, "run", "paper-fig6-8", "--out", str(tmp_path / "r"), "--no-plot"])
     chunks = []
+    stopped = False
     while True:
         try:
             data = os.read(fd, 4096)
@@ -100,6 +108,10 @@ def test_progress_bar_on_a_tty(tmp_path):
         if not data:
             break
         chunks.append(data)
+        text = b"".join(chunks).decode(errors="replace")
+        if not stopped and "sample" in text and "%" in text:  # the bar is up: the rest of the run proves nothing more
+            os.kill(pid, signal.SIGTERM)  # the run stops at its next step (tests/bench/test_interrupt.py)
+            stopped = True
     os.waitpid(pid, 0)
     text = b"".join(chunks).decode(errors="replace")
     assert "sample" in text and "%" in text, text[-2000:]
@@ -128,7 +140,7 @@ def _one_line_2(p):
 
 @pytest.mark.parametrize("case", ["out-is-a-file", "out-under-a-file", "out-in-proc", "json-is-a-directory",
                                   "json-in-proc", "json-under-a-file"])
-def test_file_system_problems_are_refused_before_the_run(tmp_path, case):
+def test_file_system_problems_are_refused_before_the_run(tmp_path, case, capsys):
     scen = tmp_path / "s.toml"
     scen.write_text(SHORT)
     afile = tmp_path / "afile"
@@ -139,8 +151,14 @@ def test_file_system_problems_are_refused_before_the_run(tmp_path, case):
             "json-is-a-directory": ["--out", out, "--json", tmp_path],
             "json-in-proc": ["--out", out, "--json", "/proc/imu-bench-test.json"],
             "json-under-a-file": ["--out", out, "--json", afile / "r.json"]}[case]
-    p = subprocess.run([IMU_BENCH, "run", str(scen), "--no-plot", "-q", *map(str, args)],
-                       capture_output=True, text=True, timeout=120)
+    argv = ["run", str(scen), "--no-plot", "-q", *map(str, args)]
+    # one case through the console script (its exit status, its stderr), the others through its
+    # main in this process (tests/bench/cli_in_process.py): what is refused, and that it is refused
+    # before a run starts, is the same function's work either way
+    if case == "out-is-a-file":
+        p = subprocess.run([IMU_BENCH, *argv], capture_output=True, text=True, timeout=120)
+    else:
+        p = bench_in_process(capsys, *argv)
     line = _one_line_2(p)
     assert ("--out" if case.startswith("out") else "--json") in line
     assert not out.exists()  # refused up front: no run was started
@@ -190,15 +208,20 @@ def test_record_refuses_to_overwrite_an_existing_log(tmp_path):
     assert out.read_text() == "(0.000000) vcan0 123#00 R\n"
 
 
-@pytest.mark.parametrize("fmt", [".blf"] + [pytest.param(x, marks=pytest.mark.slow) for x in (".asc", ".csv", ".trc", ".mf4")])  # a run each
-def test_every_log_format_records_every_frame(tmp_path, fmt):
+@pytest.mark.parametrize("fmt", [".blf", ".asc", ".csv", ".trc", ".mf4"])  # a 3 s run each
+def test_every_log_format_records_every_frame(tmp_path, fmt, capsys):
     # .blf numbers channels in 16 bits: the in-process bus's long unique name used to crash its
-    # writer (struct.error); every frame must be in the log, read back by python-can's own reader
+    # writer (struct.error); every frame must be in the log, read back by python-can's own reader.
+    # .blf through the console script; the others through its main in this process (the recorder
+    # and python-can's writers are the same either way)
     scen = tmp_path / "s.toml"
     scen.write_text(SHORT)
     out = tmp_path / "run"
-    p = subprocess.run([IMU_BENCH, "run", str(scen), "--out", str(out), "--no-plot", "-q", "--log-format", fmt],
-                       capture_output=True, text=True, timeout=120)
+    argv = ["run", str(scen), "--out", str(out), "--no-plot", "-q", "--log-format", fmt]
+    if fmt == ".blf":
+        p = subprocess.run([IMU_BENCH, *argv], capture_output=True, text=True, timeout=120)
+    else:
+        p = bench_in_process(capsys, *argv)
     assert p.returncode in (0, 1, 3) and "Traceback" not in p.stderr, p.stderr
     result = json.loads((out / "result.json").read_text())
     assert sum(1 for _ in can.LogReader(str(out / f"frames{fmt}"))) == result["frames"]["recorded"] > 0
