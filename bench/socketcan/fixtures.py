@@ -47,6 +47,12 @@ PROVIDER_CHANNELS = ("vcan0", "vcan1")
 _TRUE = ("1", "true", "yes", "on")
 
 
+GUEST_HOST_NICE = -10
+"""The test session's user-mode Linux guest runs at this niceness on the host where permitted (root):
+its paced runs share the host with the rest of a test suite (measured beside the suite's other xdist
+worker: transmitter lateness p99 66 ms at 1x at the default niceness), and the tests judge them."""
+
+
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("imu-can-bench", "imu-can-bench SocketCAN tier")
     group.addoption("--socketcan-provider", choices=("auto", "native", "uml"), default=None,
@@ -168,7 +174,8 @@ def socketcan_session(pytestconfig: pytest.Config, tmp_path_factory: pytest.Temp
         os.environ.get(ENV_INSTALL, "").strip().lower() in _TRUE
     try:
         session = socketcan.SocketCANSession(PROVIDER_CHANNELS, kind=None if want == "auto" else want,
-                                             install=install, work_dir=tmp_path_factory.mktemp("vcan-state"))
+                                             install=install, work_dir=tmp_path_factory.mktemp("vcan-state"),
+                                             host_nice=GUEST_HOST_NICE)
     except SocketCANUnavailable as err:
         _unavailable(str(err))
     try:

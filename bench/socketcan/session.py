@@ -123,7 +123,7 @@ class SocketCANSession(HostSession):
     def __init__(self, channels: Sequence[str] = DEFAULT_CHANNELS, *, kind: str | None = None,
                  host: HostEnv | None = None, install: bool = False, work_dir: str | os.PathLike | None = None,
                  python: str | None = None, mem_mb: int = DEFAULT_MEM_MB, rmem_bytes: int = DEFAULT_RMEM_BYTES,
-                 boot_timeout_s: float = DEFAULT_BOOT_TIMEOUT_S, detach: bool = False):
+                 boot_timeout_s: float = DEFAULT_BOOT_TIMEOUT_S, detach: bool = False, host_nice: int | None = None):
         super().__init__(check_channels(channels), work_dir=work_dir)
         if kind not in (None, "native", "uml"):
             raise SocketCANUnavailable(f"socketcan kind must be native or uml, got {kind!r}")
@@ -137,6 +137,7 @@ class SocketCANSession(HostSession):
         self.rmem_bytes = rmem_bytes
         self.boot_timeout_s = boot_timeout_s
         self.detach = detach
+        self.host_nice = host_nice  # a booted guest's niceness on the host, where permitted (UmlGuest)
         self.guest: UmlGuest | None = None
         self._created: list[str] = []
 
@@ -202,7 +203,7 @@ class SocketCANSession(HostSession):
 
     def _boot(self, kernel: UmlKernel, shim: Path | None) -> float:
         self.guest = UmlGuest(kernel, self.channels, self.work_dir, python=self.python, mem_mb=self.mem_mb,
-                              rmem_bytes=self.rmem_bytes, shim=shim)
+                              rmem_bytes=self.rmem_bytes, shim=shim, host_nice=self.host_nice)
         for leftover in ("ready.json", "init-failed"):
             (self.guest.spool / leftover).unlink(missing_ok=True)
         return self.guest.boot(self.boot_timeout_s, detach=self.detach)

@@ -100,11 +100,31 @@ class StaleGuest(SocketCANUnavailable):
     """A state directory names a guest that is not (or no longer) the one we booted there."""
 
 
+def _nice(increment: int | None):
+    """For Popen's preexec_fn: the guest's host processes at this niceness where permitted (a
+    negative one needs root or CAP_SYS_NICE; refused, the guest runs at the default). The guest's
+    one CPU is then served before normal host work, so its paced runs keep time beside a busy host."""
+    if not increment:
+        return None
+
+    def apply() -> None:
+        try:
+            os.nice(increment)
+        except OSError:
+            pass
+
+    return apply
+
+
 class UmlGuest:
     """One booted user-mode Linux guest with its command server; see the module docstring."""
 
     def __init__(self, kernel: UmlKernel, channels: Sequence[str], work_dir: Path, *, python: str,
-                 mem_mb: int = DEFAULT_MEM_MB, rmem_bytes: int = DEFAULT_RMEM_BYTES, shim: Path | None = None):
+                 mem_mb: int = DEFAULT_MEM_MB, rmem_bytes: int = DEFAULT_RMEM_BYTES, shim: Path | None = None,
+                 host_nice: int | None = None):
+        if host_nice is not None and not -20 <= host_nice <= 19:
+            raise SocketCANUnavailable(f"uml host_nice must be in -20..19, got {host_nice}")
+        self.host_nice = host_nice
         if not 128 <= mem_mb <= 65536:
             raise SocketCANUnavailable(f"uml mem_mb must be in 128..65536, got {mem_mb}")
         if not 65536 <= rmem_bytes <= 1 << 30:
@@ -155,7 +175,8 @@ class UmlGuest:
         fd = os.open(self.console, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
         with open(fd, "wb") as console:
             self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=console, stderr=subprocess.STDOUT,
-                                         env=env, start_new_session=True, close_fds=True)
+                                         env=env, start_new_session=True, close_fds=True,
+                                         preexec_fn=_nice(self.host_nice))
         self.pid = self.proc.pid
         deadline = t0 + timeout_s
         while True:

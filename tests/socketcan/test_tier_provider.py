@@ -251,3 +251,14 @@ def test_cli_up_boots_its_own_guest_over_a_planted_state_and_exec_keeps_secrets_
         stranger.wait(10)
     assert down.returncode == 0 and "halted" in down.stdout, down
     assert sorted(p.name for p in state.iterdir() if not p.name.startswith("uml-xstate-")) == []
+
+
+def test_the_sessions_guest_runs_at_its_host_niceness(socketcan_session):
+    """The test session's guest runs at GUEST_HOST_NICE on the host where permitted (root), so its
+    paced runs are served before the rest of the suite; elsewhere at the default."""
+    from bench.socketcan.fixtures import GUEST_HOST_NICE
+
+    if socketcan_session.kind != "uml":
+        pytest.skip(f"a {socketcan_session.kind} provider has no guest")
+    got = os.getpriority(os.PRIO_PROCESS, socketcan_session.guest.pid)
+    assert got == (GUEST_HOST_NICE if os.geteuid() == 0 else os.getpriority(os.PRIO_PROCESS, 0)), got
