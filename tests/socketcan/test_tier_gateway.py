@@ -22,8 +22,8 @@ asserted:
 
 Pacing: the run goes at ``SPEEDS[0]`` first and its own facts say whether the host kept up (no
 kernel drop on either side, every IMU frame on vcan0 through the gateway, transmitter and DUT
-lateness within one period: :func:`gateway_kept_up`); if not, once more at 1x, unless its own
-lateness says 1x cannot be kept either (:func:`_worth_slower`). The wire checks hold at any pace
+lateness within one period: :func:`gateway_kept_up`); if not, once more, unless its own lateness
+says the miss was not a transient (:func:`_worth_again`). The wire checks hold at any pace
 as long as no frame was lost on the way (:func:`_require_lossless`); the DUT's reactions are
 compared only for a run that kept up. Either is skipped with the host's figures otherwise.
 """
@@ -85,8 +85,11 @@ FAULTS = [  # windows 0.3 s apart or more: each reaction is over (E2E window 8 s
 DURATION_S = 12.0  # room after the restart for the DUT to resynchronise (restart_valid_s = 1 s)
 # 1x only: the guest's one CPU runs four processes (emulator, gateway, DUT, the bench) and two
 # candumps; 2x was never kept in the runs measured (transmitter p99 30-50 ms late against 5 ms, on a
-# quiet host and beside the suite), so trying it first only cost about 50 s of the tier
-SPEEDS = (1.0,)
+# quiet host and beside the suite), so trying it first only cost about 50 s of the tier. A second
+# 1x run only after a transient miss (_worth_again): beside the suite one run in three was late by
+# 40-60 ms for a moment, the next kept up
+SPEEDS = (1.0, 1.0)
+TRANSIENT_S = 0.5  # a transmitter never more than this behind missed a moment, not a CPU it lacks throughout
 ALIGNED, FAULT = 3, 4
 # counters of the DUT's receive checks, frame by frame and per sample assembled: the same frames give
 # the same counts whenever its ticks run (seen equal even in a run whose host did not keep up)
@@ -131,6 +134,17 @@ def gateway_kept_up(res: dict | None, speed: float) -> tuple[bool, str]:
         bad.append(f"dut_late_p99_s {r['dut_late_p99_s']:.4f} > INS cycle {INS_CYCLE_S / speed:.4f} s")
     bad += [why for why in res.get("reasons") or [] if why.startswith("host could not keep real time")]
     return (not bad), ("kept up" if not bad else "; ".join(bad))
+
+
+def _worth_again(res: dict | None, speed: float, next_speed: float) -> bool:
+    """Whether a run at ``speed`` that did not keep up is worth one more at ``next_speed``: slower, as
+    :func:`_worth_slower` says; at the same speed, only if the miss was a transient (the transmitter
+    at most TRANSIENT_S behind at its worst: a shortfall of CPU throughout would have it seconds
+    behind by the end, and the same again)."""
+    if next_speed < speed:
+        return _worth_slower(res, speed, next_speed)
+    late = ((res or {}).get("run") or {}).get("tx_late_max_s")
+    return late is not None and late <= TRANSIENT_S
 
 
 def _worth_slower(res: dict | None, speed: float, slower: float) -> bool:
@@ -178,8 +192,8 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
     assert ref.returncode in (0, 1, 3), ref.stdout
     imu_ch, dut_ch = socketcan_session.channels[0], socketcan_session.channels[1]
     attempts = []
-    for speed in SPEEDS:
-        d = root / f"x{speed:g}"
+    for i, speed in enumerate(SPEEDS):
+        d = root / f"x{speed:g}-{i}"
         dumps = {}
         handles = []
         for ch in (imu_ch, dut_ch):
@@ -208,7 +222,7 @@ def xrun(socketcan_session, tmp_path_factory) -> XRun:
             logs = list((d / ch).glob("candump-*.log"))
             assert len(logs) == 1, logs
             dumps[side] = logs[0]
-        if kept or not _worth_slower(res, speed, SPEEDS[-1]):
+        if kept or i + 1 == len(SPEEDS) or not _worth_again(res, speed, SPEEDS[i + 1]):
             break
     x = XRun(speed, res, read_json(root / "ref.json"), read_json(d / "run" / "manifest.json"),
              read_json(root / "ref" / "manifest.json"), dumps, root / "ref" / "frames.log", d / "run" / "frames.log",
