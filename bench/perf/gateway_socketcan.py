@@ -126,9 +126,10 @@ def _one(session, name: str, a: str, b: str, duration_s: float, work: Path, layo
     ready = work / f"{name}.ready"
     ready.unlink(missing_ok=True)
     h = None
-    if name == "gateway":
+    if name in ("gateway", "gateway-rt"):  # gateway-rt: in real-time mode, as `imu-bench run --realtime` starts it
         h = session.spawn([session.python, "-m", "bench.cli.main", "gateway", "--from-interface", "socketcan", "--from",
-                           a, "--to-interface", "socketcan", "--to", b, "--layout", layout, "--ready-file", str(ready)])
+                           a, "--to-interface", "socketcan", "--to", b, "--layout", layout, "--ready-file", str(ready),
+                           *(["--realtime"] if name == "gateway-rt" else [])])
     elif name == "baseline":
         h = session.spawn(me + ["loop", "--from", a, "--to", b, "--ready", str(ready)] + (["--fd"] if fd else []))
     else:
@@ -166,7 +167,7 @@ def measure(session, duration_s: float, layout: str = "classic", repeats: int = 
     out: dict[str, dict | str] = {}
     try:
         for _ in range(repeats):
-            for name in ("baseline", "gateway", "kernel"):
+            for name in ("baseline", "gateway", "gateway-rt", "kernel"):
                 got = _one(session, name, a, b, duration_s, work, layout)
                 old = out.get(name)
                 if not isinstance(old, dict) or (isinstance(got, dict) and got["p99_ms"] is not None
@@ -228,7 +229,9 @@ def _rows(got: dict, layout: str, where: str, duration_s: float) -> list[dict]:
     name = f"forwarding latency over SocketCAN ({layout}, 100 Hz)"
     base = got.get("baseline")
     rows = []
-    for fwd, what in (("gateway", "imu-bench gateway (no faults)"), ("kernel", "kernel can-gw (cangw)")):
+    for fwd, what in (("gateway", "imu-bench gateway (no faults)"),
+                      ("gateway-rt", "imu-bench gateway --realtime (SCHED_FIFO, no faults)"),
+                      ("kernel", "kernel can-gw (cangw)")):
         g = got.get(fwd)
         if not isinstance(g, dict) or not isinstance(base, dict):
             rows.append(row(CASE, f"{name}, {what}", None, "ms", "", None,
