@@ -21,6 +21,7 @@ import pytest
 
 from dut_shim import cli
 from test_bus import write_config
+from tests.schedstate import scheduling, scheduling_put_back
 
 STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -160,21 +161,12 @@ def test_the_handlers_come_before_the_heavy_imports():
 def test_realtime_is_left_before_the_summary(tmp_path, monkeypatch):
     """SCHED_FIFO for the loop only (dut_shim.cli): the summary and the exit run at the policy the
     process had, so they never hold off another real-time process of the bench on one CPU."""
-    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
     seen = []
     real = cli.write_summary
-
-    def spy(path, report):
-        seen.append((os.sched_getscheduler(0), os.sched_getaffinity(0)))
-        real(path, report)
-
-    monkeypatch.setattr(cli, "write_summary", spy)
-    try:
+    monkeypatch.setattr(cli, "write_summary", lambda path, report: (seen.append(scheduling()), real(path, report)))
+    with scheduling_put_back() as before:  # main() runs in this test's thread
         status = cli.main(["-i", "virtual", "-c", channel(), "--config", str(write_config(tmp_path)),
                            "--duration", "0.2", "--realtime", "--summary", str(tmp_path / "s.json")])
-        after = (os.sched_getscheduler(0), os.sched_getaffinity(0))
-    finally:  # main() ran in this test's thread: put it back whatever was granted
-        os.sched_setscheduler(0, before[0], os.sched_param(0))
-        os.sched_setaffinity(0, before[1])
+        after = scheduling()
     assert status == 0
     assert seen == [before] and after == before
