@@ -422,19 +422,36 @@ def test_the_dut_reacts_as_in_process(xrun):
     # which the bench's monitor maps to the nearest index of its own time base (bench.run.monitor.k_of),
     # and what it lists from there depends on when each DUT published (its own clock across processes,
     # every tenth sample used in process); the restart's reactions are counted above (faults, restarts)
-    got = [s for s in xrun.res["states"] if s["t_s"] < T_RESTART]
-    want = [s for s in xrun.ref["states"] if s["t_s"] < T_RESTART]
+    got, want = _before_restart(xrun.res["states"]), _before_restart(xrun.ref["states"])
     assert [s["state"] for s in got] == [s["state"] for s in want], (got, want)
     # ... and when the bus carried each change, from the IMU's first frame: within one INS cycle plus
     # the DUT's lateness (the shim publishes on its own clock across processes, on every tenth sample
-    # used in process). Not the SampleCounter the records carry: a DUT that stopped using samples
-    # (the freeze) carries the last one used across processes, the next one used in process
-    slack_s = INS_CYCLE_S + (xrun.res["run"].get("dut_late_max_s") or 0.0) * xrun.speed
+    # used in process), plus the time its stream was not VALID beyond the in-process run's: a change
+    # gated on the stream being VALID (the restart, restart_valid_s after it is VALID again) comes that
+    # much later when samples arrive bunched (a check without a new sample is NONEWDATA in the E2E
+    # window), and the DUT counts it: each sample it held for a VALID stream beyond the in-process
+    # count is one period (seen beside a loaded suite: 84 held against 46, the restart 0.42 s later).
+    # Not the SampleCounter the records carry: a DUT that stopped using samples (the freeze) carries
+    # the last one used across processes, the next one used in process
+    extra_held = max(0, xrun.res["dut_counters"]["samples_held"] - xrun.ref["dut_counters"]["samples_held"])
+    slack_s = INS_CYCLE_S + (xrun.res["run"].get("dut_late_max_s") or 0.0) * xrun.speed + extra_held * DT
     got = [c for c in _bus_changes(xrun.run_log, xrun.speed) if c[2] < T_RESTART]
     want = [c for c in _bus_changes(xrun.ref_log, 1.0) if c[2] < T_RESTART]
     assert [c[:2] for c in got] == [c[:2] for c in want], (got, want)
     for a, b in zip(got, want):
         assert abs(a[2] - b[2]) <= slack_s + 1e-9, (a, b, slack_s)
+
+
+def _before_restart(states: list[dict]) -> list[dict]:
+    """result.json's states up to the sender's restart: in the order the bench saw them, until the
+    first whose time goes back (the restarted SampleCounter mapped near the start of the time base)
+    or that comes at or after the restart."""
+    out = []
+    for s in states:
+        if s["t_s"] >= T_RESTART or (out and s["t_s"] < out[-1]["t_s"]):
+            break
+        out.append(s)
+    return out
 
 
 def _bus_changes(log: Path, speed: float) -> list[tuple[int, int, float]]:
