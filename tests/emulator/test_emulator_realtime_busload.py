@@ -86,3 +86,70 @@ def test_realtime_is_left_before_the_summary_and_the_exit(tmp_path, monkeypatch)
         after = scheduling()
     assert rc == 0 and (tmp_path / "s.json").exists()
     assert seen == [before] and after == before  # policy and CPUs back while the summary was written
+
+def test_refused_fifo_is_one_line_and_goes_on(monkeypatch):
+    def refuse(*_a):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    rt = program.enter_realtime()
+    assert not rt.fifo and rt.cpu is None
+    assert rt.message == ("real-time mode: SCHED_FIFO refused (EPERM): run as root or grant CAP_SYS_NICE; "
+                          "continuing without")
+
+
+@pytest.mark.parametrize("args,text", [
+    (["--cpu", "0"], "imu-emulator: --cpu 0 needs --realtime"),
+    (["--realtime", "--cpu", "4096"], "imu-emulator: --cpu must be one of this process's CPUs"),
+    (["--realtime", "--cpu", "x"], "imu-emulator: error: argument --cpu: --cpu must be a CPU number"),
+    (["--spin-margin-us", "-1"], "imu-emulator: error: argument --spin-margin-us: --spin-margin-us must be >= 0"),
+])
+def test_realtime_flag_errors_are_one_line_with_status_2(tmp_path, capsys, args, text):
+    with pytest.raises(SystemExit) if "error: argument" in text else _no_raise():
+        rc = main(["--config", str(_cfg(tmp_path)), "-i", "virtual", "-c", f"emulator-rt-err-{os.getpid()}",
+                   "--duration", "0.01", *args])
+        assert rc == 2
+    (line,) = _lines(capsys.readouterr().err)
+    assert line.startswith(text), line
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+class _SpinningClock(SimulatedClock):
+    """A simulated clock that can spin: each read costs 1 us, so a spin loop makes progress."""
+
+    can_spin = True
+
+    def __init__(self, oversleep_s):
+        super().__init__(oversleep=lambda s: oversleep_s)
+        self.reads = 0
+
+    def monotonic(self):
+        self.reads += 1
+        self.now_s += 1e-6
+        return self.now_s
+
+
+def test_wait_until_sleeps_to_the_margin_then_spins():
+    # the sleep ends 300 us early and wakes 120 us late of that: 180 us before the deadline, then
+    # about 180 reads of 1 us each; it returns at the first read at or after the deadline
+    clock = _SpinningClock(oversleep_s=120e-6)
+    now = wait_until(clock, 0.01, 300e-6)
+    assert clock.sleeps == 1 and 0.01 <= now < 0.01 + 1e-6 + 1e-12
+    assert 170 <= clock.reads <= 190
+    # a wake-up later than the margin: no spin, late by the excess (400 - 300 us) plus the read after the sleep
+    late = _SpinningClock(oversleep_s=400e-6)
+    assert wait_until(late, 0.01, 300e-6) == pytest.approx(0.01 + 100e-6 + 1e-6, abs=1e-12)
+
+
+def test_spin_budget():
+    assert spin_budget_s(RealClock(), 0.01) == SPIN_MARGIN_S == 300e-6
+    assert spin_budget_s(RealClock(), 0.0004) == pytest.approx(SPIN_MAX_FRACTION * 0.0004)  # a fast run: capped
+    assert spin_budget_s(RealClock(), 0.01, 0.0) == 0.0
+    assert spin_budget_s(SimulatedClock(), 0.01) == 0.0  # a clock that cannot spin only sleeps
